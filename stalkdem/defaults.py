@@ -1,0 +1,65 @@
+"""Named defaults for every number the source does not give.
+
+Each is a plain constant with its unit and the reason for its value. Scenes take these
+as their defaults; change them in a scene file or in code, never here at run time.
+"""
+from . import source
+
+#: Element length of the source's discretisation. The source gives a per-joint angular
+#: spring and damper but not the element length; 2 cm turns them into continuum
+#: properties (EI = k_theta * L_ref) and makes the default 0.3 m stalk 15 elements long,
+#: which is the source's per-joint model exactly at interior joints.
+REFERENCE_ELEMENT_LENGTH = 0.02  # m
+
+#: Stalk length: wheat straw is about 0.3-1.0 m long; the short end keeps runs cheap.
+STALK_LENGTH = 0.3  # m
+#: Number of rigid elements of the default stalk (STALK_LENGTH / REFERENCE_ELEMENT_LENGTH).
+STALK_ELEMENTS = 15
+#: Outer radius of the stalk tube (wheat: 3-5 mm outer diameter).
+STALK_OUTER_RADIUS = 0.002  # m
+
+#: Bending stiffness EI from the source's joint spring and the reference element length.
+BENDING_STIFFNESS = source.JOINT_ANGULAR_SPRING * REFERENCE_ELEMENT_LENGTH  # N·m^2
+#: Bending damping per unit curvature rate from the source's joint damper.
+BENDING_DAMPING = source.JOINT_ANGULAR_DAMPER * REFERENCE_ELEMENT_LENGTH  # N·m^2·s
+#: Stretching and shear rigidity of a joint per unit length: the source's 1e5 N/m
+#: intact-joint spring at the reference element length (k = rigidity / element length).
+STRETCH_RIGIDITY = source.JOINT_TRANSLATIONAL_SPRING * REFERENCE_ELEMENT_LENGTH  # N
+SHEAR_RIGIDITY = source.JOINT_TRANSLATIONAL_SPRING * REFERENCE_ELEMENT_LENGTH  # N
+
+#: Knife radius: a chopper rotor of about 0.4 m diameter (tip speed about 80 m/s).
+ROTOR_RADIUS = 0.2  # m
+#: Inner end of each blade's cutting edge (the edge runs radially from here to the tip).
+ROTOR_HUB_RADIUS = 0.1  # m
+#: Shaft height: the blade circle's lowest point is 5 cm above the soil (stubble height).
+ROTOR_SHAFT_HEIGHT = 0.25  # m
+#: Shaft z at t = 0: the blade circle already overlaps the stalk line by 5 mm, so the
+#: first blade meets the stalk within the first millisecond.
+ROTOR_SHAFT_Z0 = -0.195  # m
+#: Angle of blade 0 at t = 0, measured about +x from "pointing down" (-y); with the default
+#: rotation blade 0 reaches the stalk about 0.25 ms after the start.
+ROTOR_PHASE0_DEG = -72.0  # degrees (converted to rad at the edge)
+
+#: Contact tolerance epsilon of condition 1 (|x_M - x_stalk| <= epsilon): the stalk radius.
+CONTACT_X_TOLERANCE = STALK_OUTER_RADIUS  # m
+#: Deepest penetration (in z) still treated as contact; a blade point further past an
+#: element's line is on its far side (the source's single knife point could not get there).
+CONTACT_MAX_PENETRATION = 0.02  # m
+#: Relative sliding speed below which the sign of the along-axis force is smoothed
+#: (F_t = f * |F_z| * v / sqrt(v^2 + v_s^2)), so that it is continuous at zero sliding.
+SLIDING_VELOCITY_SCALE = 1e-3  # m/s
+
+#: Safety factor on the automatic time step (fraction of the stability bound).
+STEP_SAFETY = 0.7
+#: Simulated time of the default scene: about 11 blade passes of 5.26 ms.
+DURATION = 0.06  # s
+#: Interval of the recorded time series.
+RECORD_INTERVAL = 1e-5  # s
+#: Interval of the saved full states (for VTK frames and resuming).
+FRAME_INTERVAL = 1e-3  # s
+#: Standard gravity, acting in -y.
+GRAVITY = 9.81  # m/s^2
+#: Mass-proportional damping rate (dynamic relaxation for statics); 0 = none.
+GLOBAL_DAMPING = 0.0  # 1/s
+#: Relative tolerance of the energy balance check in the default scene.
+ENERGY_BALANCE_TOLERANCE = 0.02

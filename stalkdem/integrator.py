@@ -1,0 +1,192 @@
+"""The integrator: one explicit, symplectic step (velocity Verlet) over plain arrays.
+
+Each rigid element has a centre c, a unit axis t, a velocity v and an angular velocity
+w perpendicular to t (a thin rod: no spin about its own axis). One step is
+kick (half), drift (c += v dt; t rotated by w dt, exactly), forces at the new
+positions (bonds, contact, cut, gravity, loads, damping), kick (half). For the
+conservative part this is the symplectic Stoermer-Verlet scheme on each element's
+configuration space (the rotation drift is the exact flow of the free rigid rod);
+velocity-dependent forces (dampers) use the half-step velocities.
+
+Work of non-conservative forces over a step is dt/2 (F_n + F_n+1) . V_n+1/2 for each
+class of force, so that the energy balance closes to the scheme's order.
+"""
+import math
+
+import numpy as np
+from numba import njit
+
+from .bonds import joint_forces
+from .contact import contact_forces
+from .cut import apply_cuts
+from .layout import (A_D_CDAMP, A_D_CSLIDE, A_D_DAMPERS, A_KINETIC, A_STEPS, A_TIME,
+                     A_U_BONDS, A_U_CONTACT, A_U_GRAVITY, A_W_DRIVE, A_W_KNIFE,
+                     A_W_LOADS, A_W_STALK, CT_PDAMP, CT_PDRIVE, CT_PKNIFE, CT_PSLIDE,
+                     CT_PSTALK)
+from .vec import cross
+
+#: force classes in G[k]: 0 springs and gravity (conservative), 1 dampers,
+#: 2 blade contact, 3 point loads
+K_SPRING, K_DAMPER, K_CONTACT, K_LOAD = 0, 1, 2, 3
+N_CLASSES = 4
+
+
+@njit(cache=True)
+def rotate_axis(t, w, dt, e):
+    """Rotate unit axis t[e] by the angle |w| dt about w (Rodrigues), renormalised."""
+    wx, wy, wz = w[e, 0], w[e, 1], w[e, 2]
+    wn = math.sqrt(wx * wx + wy * wy + wz * wz)
+    if wn == 0.0:
+        return
+    ang = wn * dt
+    kx, ky, kz = wx / wn, wy / wn, wz / wn
+    tx, ty, tz = t[e, 0], t[e, 1], t[e, 2]
+    ca, sa = math.cos(ang), math.sin(ang)
+    cx, cy, cz = cross(kx, ky, kz, tx, ty, tz)
+    kd = (kx * tx + ky * ty + kz * tz) * (1.0 - ca)
+    nx, ny, nz = tx * ca + cx * sa + kx * kd, ty * ca + cy * sa + ky * kd, \
+        tz * ca + cz * sa + kz * kd
+    nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+    t[e, 0], t[e, 1], t[e, 2] = nx / nn, ny / nn, nz / nn
+
+
+@njit(cache=True)
+def compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
+                   base_point, base_tangent, gravity, global_damping, load_elem,
+                   load_force, rotor, contact, G, U_joint, table, acc):
+    """All forces and torques at the current positions into G; energies into acc."""
+    G[:] = 0.0
+    acc[A_U_BONDS] = joint_forces(c, t, w, length, intact, k_n, k_s, k_b, c_b,
+                                  base_point, base_tangent, G, U_joint)
+    ug = 0.0
+    for e in range(c.shape[0]):
+        for d in range(3):
+            G[K_SPRING, e, d] += mass[e] * gravity[d]
+            ug -= mass[e] * gravity[d] * c[e, d]
+            G[K_DAMPER, e, d] -= global_damping * mass[e] * v[e, d]
+            G[K_DAMPER, e, 3 + d] -= global_damping * inertia[e] * w[e, d]
+    acc[A_U_GRAVITY] = ug
+    for i in range(load_elem.shape[0]):
+        e = load_elem[i]
+        lh = 0.5 * length[e]
+        f0, f1, f2 = load_force[i, 0], load_force[i, 1], load_force[i, 2]
+        r0, r1, r2 = cross(lh * t[e, 0], lh * t[e, 1], lh * t[e, 2], f0, f1, f2)
+        G[K_LOAD, e, 0] += f0
+        G[K_LOAD, e, 1] += f1
+        G[K_LOAD, e, 2] += f2
+        G[K_LOAD, e, 3] += r0
+        G[K_LOAD, e, 4] += r1
+        G[K_LOAD, e, 5] += r2
+    acc[A_U_CONTACT] = contact_forces(rotor, contact, acc[A_TIME], c, t, v, w, length,
+                                      G, table)
+
+
+@njit(cache=True)
+def _class_power(G, k, v, w):
+    p = 0.0
+    for e in range(v.shape[0]):
+        p += G[k, e, 0] * v[e, 0] + G[k, e, 1] * v[e, 1] + G[k, e, 2] * v[e, 2] \
+            + G[k, e, 3] * w[e, 0] + G[k, e, 4] * w[e, 1] + G[k, e, 5] * w[e, 2]
+    return p
+
+
+@njit(cache=True)
+def _kick(G, mass, inertia, t, v, w, h):
+    for e in range(v.shape[0]):
+        fx = G[0, e, 0] + G[1, e, 0] + G[2, e, 0] + G[3, e, 0]
+        fy = G[0, e, 1] + G[1, e, 1] + G[2, e, 1] + G[3, e, 1]
+        fz = G[0, e, 2] + G[1, e, 2] + G[2, e, 2] + G[3, e, 2]
+        qx = G[0, e, 3] + G[1, e, 3] + G[2, e, 3] + G[3, e, 3]
+        qy = G[0, e, 4] + G[1, e, 4] + G[2, e, 4] + G[3, e, 4]
+        qz = G[0, e, 5] + G[1, e, 5] + G[2, e, 5] + G[3, e, 5]
+        # only the torque perpendicular to the axis turns a thin rod
+        qt = qx * t[e, 0] + qy * t[e, 1] + qz * t[e, 2]
+        qx, qy, qz = qx - qt * t[e, 0], qy - qt * t[e, 1], qz - qt * t[e, 2]
+        a = h / mass[e]
+        b = h / inertia[e]
+        v[e, 0] += a * fx
+        v[e, 1] += a * fy
+        v[e, 2] += a * fz
+        w[e, 0] += b * qx
+        w[e, 1] += b * qy
+        w[e, 2] += b * qz
+
+
+@njit(cache=True)
+def kinetic_energy(mass, inertia, v, w):
+    """Kinetic energy of the elements (J)."""
+    k = 0.0
+    for e in range(v.shape[0]):
+        k += 0.5 * mass[e] * (v[e, 0] ** 2 + v[e, 1] ** 2 + v[e, 2] ** 2) \
+            + 0.5 * inertia[e] * (w[e, 0] ** 2 + w[e, 1] ** 2 + w[e, 2] ** 2)
+    return k
+
+
+@njit(cache=True)
+def step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_point,
+         base_tangent, gravity, global_damping, load_elem, load_force, rotor, contact,
+         G, U_joint, table, acc, cuts, peak, dt):
+    """Advance the state (c, t, v, w, intact, G, table, acc, cuts, peak) by one step dt.
+    G, table and acc must hold the forces of the current state on entry."""
+    h = 0.5 * dt
+    _kick(G, mass, inertia, t, v, w, h)
+    # powers of the old forces with the half-step velocities
+    p_damp = _class_power(G, K_DAMPER, v, w)
+    p_load = _class_power(G, K_LOAD, v, w)
+    p_stalk = _class_power(G, K_CONTACT, v, w)
+    nb = table.shape[0]
+    p_knife = p_drive = p_cdamp = p_cslide = 0.0
+    for b in range(nb):
+        p_knife += table[b, CT_PKNIFE]
+        p_drive += table[b, CT_PDRIVE]
+        p_cdamp += table[b, CT_PDAMP]
+        p_cslide += table[b, CT_PSLIDE]
+    for e in range(c.shape[0]):
+        c[e, 0] += dt * v[e, 0]
+        c[e, 1] += dt * v[e, 1]
+        c[e, 2] += dt * v[e, 2]
+        rotate_axis(t, w, dt, e)
+        wt = w[e, 0] * t[e, 0] + w[e, 1] * t[e, 1] + w[e, 2] * t[e, 2]
+        w[e, 0] -= wt * t[e, 0]
+        w[e, 1] -= wt * t[e, 1]
+        w[e, 2] -= wt * t[e, 2]
+    acc[A_TIME] += dt
+    compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
+                   base_point, base_tangent, gravity, global_damping, load_elem,
+                   load_force, rotor, contact, G, U_joint, table, acc)
+    apply_cuts(contact, table, intact, U_joint, acc, cuts)
+    p_damp += _class_power(G, K_DAMPER, v, w)
+    p_load += _class_power(G, K_LOAD, v, w)
+    p_stalk += _class_power(G, K_CONTACT, v, w)
+    for b in range(nb):
+        p_knife += table[b, CT_PKNIFE]
+        p_drive += table[b, CT_PDRIVE]
+        p_cdamp += table[b, CT_PDAMP]
+        p_cslide += table[b, CT_PSLIDE]
+        f = abs(table[b, 3])
+        if f > peak[b]:
+            peak[b] = f
+    acc[A_D_DAMPERS] -= h * p_damp
+    acc[A_W_LOADS] += h * p_load
+    acc[A_W_STALK] += h * p_stalk
+    acc[A_W_KNIFE] += h * p_knife
+    acc[A_W_DRIVE] += h * p_drive
+    acc[A_D_CDAMP] += h * p_cdamp
+    acc[A_D_CSLIDE] += h * p_cslide
+    _kick(G, mass, inertia, t, v, w, h)
+    acc[A_KINETIC] = kinetic_energy(mass, inertia, v, w)
+    acc[A_STEPS] += 1.0
+
+
+@njit(cache=True)
+def advance(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_point,
+            base_tangent, gravity, global_damping, load_elem, load_force, rotor,
+            contact, G, U_joint, table, acc, cuts, peak, dt, nsteps):
+    """Take nsteps steps; stop early (returning the steps taken) at a non-finite state."""
+    for i in range(nsteps):
+        step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_point,
+             base_tangent, gravity, global_damping, load_elem, load_force, rotor,
+             contact, G, U_joint, table, acc, cuts, peak, dt)
+        if not math.isfinite(acc[A_KINETIC]):
+            return i + 1
+    return nsteps

@@ -1,0 +1,198 @@
+"""The result of a run: recorded time series, cuts, saved states and the segments.
+
+Everything is a NumPy array; :meth:`Result.summary` condenses it into the numbers a user
+asks for (energy per cut, power, segments) and :meth:`Result.energy_balance` checks
+  W_stalk + W_loads = dKE + dU_joints + dU_gravity + D_dampers + E_released
+at every recorded instant (W_stalk: work the blade contacts did on the stalk). The knife
+work W_knife = W_stalk + the energy the contacts absorbed (their spring, damper and
+sliding force, and the work of the source's Eq. 1-3 geometry), so the balance from the
+knife's side, W_knife = kinetic + elastic + dissipated + released, holds with the same
+error.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from . import layout as L
+from .model import Model, State, node_positions
+from .scene import Scene, to_dict
+from .segments import Piece, find_pieces
+
+
+@dataclasses.dataclass
+class Frames:
+    """Full states saved every ``frame_interval``."""
+    time: np.ndarray     # (F,)
+    c: np.ndarray        # (F, E, 3)
+    t: np.ndarray        # (F, E, 3)
+    v: np.ndarray        # (F, E, 3)
+    w: np.ndarray        # (F, E, 3)
+    intact: np.ndarray   # (F, E) bool
+
+    def state(self, model: Model, i: int) -> State:
+        """A (force-free) state from frame i, e.g. to resume from it."""
+        from .model import refresh_forces, State as _S
+        n, b = model.elements, model.blades
+        s = _S(c=self.c[i].copy(), t=self.t[i].copy(), v=self.v[i].copy(),
+               w=self.w[i].copy(), intact=self.intact[i].copy(),
+               G=np.zeros((4, n, 6)), U_joint=np.zeros(n),
+               table=np.zeros((b, L.CT_SIZE)), acc=np.zeros(L.ACC_SIZE),
+               cuts=np.zeros((n, L.CUT_SIZE)), peak=np.zeros(b))
+        s.acc[L.A_TIME] = self.time[i]
+        refresh_forces(model, s)
+        return s
+
+
+@dataclasses.dataclass
+class Result:
+    scene: Scene
+    model: Model
+    dt: float
+    time: np.ndarray          # (n,) record times, s
+    contact: np.ndarray       # (n, blades, layout.CT_SIZE) contact table per blade
+    acc: np.ndarray           # (n, layout.ACC_SIZE) accumulators (works, energies)
+    tip: np.ndarray           # (n, 3) tip node position, m
+    cuts: np.ndarray          # (k, layout.CUT_SIZE) cut log
+    peak_force: np.ndarray    # (blades,) peak |F_z| over every step, N
+    frames: Frames
+    final: State
+    wall_time: float          # s, stepping only
+    compile_time: float       # s, first call of the kernel (compile or cache load)
+    complete: bool = True
+    message: str = ""
+    version: str = ""
+
+    # ------------------------------------------------------------------ series
+    @property
+    def steps(self) -> int:
+        return int(self.final.acc[L.A_STEPS])
+
+    def _ct(self, col):
+        return self.contact[:, :, col]
+
+    @property
+    def contact_force(self) -> np.ndarray:
+        """(n, blades) z contact force on the stalk, N (spring + damper)."""
+        return self._ct(L.CT_FZ)
+
+    @property
+    def contact_spring_force(self) -> np.ndarray:
+        return self._ct(L.CT_FSPRING)
+
+    @property
+    def contact_damper_force(self) -> np.ndarray:
+        return self._ct(L.CT_FDAMPER)
+
+    @property
+    def contact_axial_force(self) -> np.ndarray:
+        """(n, blades) along-axis contact force, N."""
+        return self._ct(L.CT_FT)
+
+    @property
+    def contact_element(self) -> np.ndarray:
+        """(n, blades) element in contact, -1 for none."""
+        return self._ct(L.CT_ELEMENT).astype(int)
+
+    @property
+    def shaft_torque(self) -> np.ndarray:
+        """(n,) torque the drive supplies, summed over blades, N*m."""
+        return self._ct(L.CT_TORQUE).sum(axis=1)
+
+    def energy(self, name: str) -> np.ndarray:
+        """A recorded energy or work series by name (see :data:`ENERGIES`)."""
+        return self.acc[:, ENERGIES[name]]
+
+    @property
+    def knife_work(self) -> float:
+        """The drive's share of the knife work, integral of torque * omega, J."""
+        return float(self.final.acc[L.A_W_DRIVE])
+
+    def energy_balance(self) -> tuple[np.ndarray, float]:
+        """(error series in J, max |error| / energy scale) of the stalk's balance."""
+        a = self.acc
+        d = lambda k: a[:, k] - a[0, k]  # noqa: E731
+        lhs = d(L.A_W_STALK) + d(L.A_W_LOADS)
+        rhs = d(L.A_KINETIC) + d(L.A_U_BONDS) + d(L.A_U_GRAVITY) + d(L.A_D_DAMPERS) \
+            + d(L.A_E_RELEASED)
+        err = lhs - rhs
+        scale = np.max(np.abs(d(L.A_W_STALK)) + np.abs(d(L.A_W_LOADS)) + a[:, L.A_KINETIC]
+                       + a[:, L.A_U_BONDS] + np.abs(d(L.A_U_GRAVITY))
+                       + d(L.A_D_DAMPERS) + d(L.A_E_RELEASED))
+        return err, float(np.max(np.abs(err)) / scale) if scale > 0 else 0.0
+
+    # ------------------------------------------------------------------ pieces
+    def pieces(self) -> list[Piece]:
+        return find_pieces(self.model, self.final)
+
+    @property
+    def segments(self) -> list[Piece]:
+        """The chopped segments at the end of the run."""
+        return [p for p in self.pieces() if not p.attached]
+
+    def nodes(self) -> np.ndarray:
+        """Final node positions (E+1, 3)."""
+        return node_positions(self.model, self.final)
+
+    # ------------------------------------------------------------------ summary
+    def summary(self) -> dict[str, Any]:
+        pieces = self.pieces()
+        segs = [p for p in pieces if not p.attached]
+        stub = [p for p in pieces if p.attached]
+        ncut = int(self.final.acc[L.A_NCUTS])
+        work = self.knife_work
+        duration = float(self.final.acc[L.A_TIME])
+        return {
+            "complete": self.complete,
+            "message": self.message,
+            "cuts": ncut,
+            "cut_times_s": self.cuts[:, L.CUT_TIME].tolist(),
+            "cut_joints": self.cuts[:, L.CUT_JOINT].astype(int).tolist(),
+            "cut_heights_m": self.cuts[:, L.CUT_Y].tolist(),
+            "segments": [p.as_dict() for p in segs],
+            "stub_length_m": stub[0].length if stub else 0.0,
+            "stalk_length_m": float(self.model.length.sum()),
+            "stalk_mass_kg": float(self.model.mass.sum()),
+            "peak_contact_force_N": float(self.peak_force.max())
+            if self.peak_force.size else 0.0,
+            "knife_work_J": work,
+            "knife_work_total_J": float(self.final.acc[L.A_W_KNIFE]),
+            "energy_per_cut_J": work / ncut if ncut else None,
+            "mean_power_W": work / duration if duration > 0 else 0.0,
+            "energy_balance_rel_error": self.energy_balance()[1],
+            "steps": self.steps,
+            "dt_s": self.dt,
+            "simulated_time_s": duration,
+            "wall_time_s": self.wall_time,
+            "compile_time_s": self.compile_time,
+            "elements": self.model.elements,
+            "version": self.version,
+            "scene": to_dict(self.scene),
+        }
+
+    def __str__(self) -> str:
+        s = self.summary()
+        lines = [f"stalkdem run: {s['simulated_time_s'] * 1e3:.2f} ms simulated in "
+                 f"{s['steps']} steps of {s['dt_s']:.3g} s, {s['wall_time_s']:.2f} s wall"
+                 + ("" if s["complete"] else f"  INCOMPLETE: {s['message']}"),
+                 f"  cuts {s['cuts']}, segments {len(s['segments'])}, stub "
+                 f"{s['stub_length_m'] * 1e3:.1f} mm, peak contact force "
+                 f"{s['peak_contact_force_N']:.2f} N",
+                 f"  knife work (drive) {s['knife_work_J'] * 1e3:.3f} mJ"
+                 + (f", {s['energy_per_cut_J'] * 1e3:.3f} mJ per cut"
+                    if s["energy_per_cut_J"] else "")
+                 + f", mean power {s['mean_power_W']:.3f} W",
+                 f"  energy balance error {s['energy_balance_rel_error']:.2e} (relative)"]
+        return "\n".join(lines)
+
+
+#: recorded energy/work series by name -> accumulator slot
+ENERGIES = {"time": L.A_TIME, "knife_work_total": L.A_W_KNIFE,
+            "knife_work": L.A_W_DRIVE, "stalk_contact_work": L.A_W_STALK,
+            "load_work": L.A_W_LOADS, "damper_dissipation": L.A_D_DAMPERS,
+            "released": L.A_E_RELEASED, "contact_damper_dissipation": L.A_D_CDAMP,
+            "contact_sliding_dissipation": L.A_D_CSLIDE, "joint_elastic": L.A_U_BONDS,
+            "contact_elastic": L.A_U_CONTACT, "gravity_potential": L.A_U_GRAVITY,
+            "kinetic": L.A_KINETIC}
