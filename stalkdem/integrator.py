@@ -181,12 +181,37 @@ def step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_poi
 @njit(cache=True)
 def advance(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_point,
             base_tangent, gravity, global_damping, load_elem, load_force, rotor,
-            contact, G, U_joint, table, acc, cuts, peak, dt, nsteps):
-    """Take nsteps steps; stop early (returning the steps taken) at a non-finite state."""
+            contact, G, U_joint, table, acc, cuts, peak, dt, nsteps, rec_every,
+            frame_every, rec_time, rec_contact, rec_acc, rec_tip, fr_time, fr_c, fr_t,
+            fr_v, fr_w, fr_intact, counters):
+    """Take nsteps steps, recording the time series every ``rec_every`` steps and the
+    full state every ``frame_every`` steps (counted from the start of the run) into the
+    preallocated buffers; ``counters`` = [steps since the start, records written,
+    frames written]. Stops early (returning the steps taken) at a non-finite state."""
+    last = c.shape[0] - 1
     for i in range(nsteps):
         step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_point,
              base_tangent, gravity, global_damping, load_elem, load_force, rotor,
              contact, G, U_joint, table, acc, cuts, peak, dt)
         if not math.isfinite(acc[A_KINETIC]):
             return i + 1
+        counters[0] += 1
+        if counters[0] % rec_every == 0 and counters[1] < rec_time.shape[0]:
+            k = counters[1]
+            rec_time[k] = acc[A_TIME]
+            rec_contact[k] = table
+            rec_acc[k] = acc
+            lh = 0.5 * length[last]
+            for d in range(3):
+                rec_tip[k, d] = c[last, d] + lh * t[last, d]
+            counters[1] += 1
+        if counters[0] % frame_every == 0 and counters[2] < fr_time.shape[0]:
+            k = counters[2]
+            fr_time[k] = acc[A_TIME]
+            fr_c[k] = c
+            fr_t[k] = t
+            fr_v[k] = v
+            fr_w[k] = w
+            fr_intact[k] = intact
+            counters[2] += 1
     return nsteps

@@ -184,7 +184,9 @@ def initial_state(scene: Scene, model: Model) -> State:
         v = 0.5 * (nv[:-1] + nv[1:])
         w = np.cross(t, np.diff(nv, axis=0)) / model.length[:, None]
     blades = model.blades
-    state = State(c=c, t=t, v=v, w=w, intact=np.ones(n, dtype=np.bool_),
+    intact = np.ones(n, dtype=np.bool_)
+    intact[list(scene.broken_joints)] = False
+    state = State(c=c, t=t, v=v, w=w, intact=intact,
                   G=np.zeros((N_CLASSES, n, 6)), U_joint=np.zeros(n),
                   table=np.zeros((blades, L.CT_SIZE)), acc=np.zeros(L.ACC_SIZE),
                   cuts=np.zeros((n, L.CUT_SIZE)), peak=np.zeros(blades))

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from . import layout as L
-from .model import Model, State, node_positions
+from .model import Model, State, node_positions, refresh_forces
 from .scene import Scene, to_dict
 from .segments import Piece, find_pieces
 
@@ -34,9 +34,8 @@ class Frames:
 
     def state(self, model: Model, i: int) -> State:
         """A (force-free) state from frame i, e.g. to resume from it."""
-        from .model import refresh_forces, State as _S
         n, b = model.elements, model.blades
-        s = _S(c=self.c[i].copy(), t=self.t[i].copy(), v=self.v[i].copy(),
+        s = State(c=self.c[i].copy(), t=self.t[i].copy(), v=self.v[i].copy(),
                w=self.w[i].copy(), intact=self.intact[i].copy(),
                G=np.zeros((4, n, 6)), U_joint=np.zeros(n),
                table=np.zeros((b, L.CT_SIZE)), acc=np.zeros(L.ACC_SIZE),

@@ -1,8 +1,9 @@
 """The run loop: scene -> model + initial state -> steps (recorded) -> result.
 
-The compiled kernel :func:`stalkdem.integrator.advance` takes the steps between two
-records; this loop only copies the recorded arrays, checks that the state is finite,
-and shows progress (tqdm, after two seconds) for long runs.
+The compiled kernel :func:`stalkdem.integrator.advance` takes the steps and writes the
+records and frames into buffers allocated here; this loop only calls it in chunks of
+about :data:`CHUNK_SECONDS` of wall time (to show progress and check the state), and
+builds the :class:`~stalkdem.result.Result`.
 """
 from __future__ import annotations
 
@@ -21,6 +22,8 @@ from .timestep import choose_dt, stability_bound
 
 #: seconds before the progress bar appears
 PROGRESS_DELAY = 2.0
+#: wall time between two looks at the state (progress, finiteness), s
+CHUNK_SECONDS = 0.25
 
 
 class InstabilityError(RuntimeError):
@@ -31,20 +34,15 @@ class InstabilityError(RuntimeError):
         self.result = result
 
 
-def _kernel_args(model: Model, s: State):
-    return (s.c, s.t, s.v, s.w, model.mass, model.inertia, model.length, s.intact,
-            *model.joint_args(), s.G, s.U_joint, s.table, s.acc, s.cuts, s.peak)
-
-
-def _instability_message(model: Model, state: State, dt: float) -> str:
+def _instability_message(model: Model, state: State, dt: float, safety: float) -> str:
     bad = ~(np.isfinite(state.c).all(1) & np.isfinite(state.v).all(1)
             & np.isfinite(state.w).all(1))
     e = int(np.flatnonzero(bad)[0]) if bad.any() else -1
     bound = stability_bound(model)
     return (f"the state became non-finite at t = {state.time:.6g} s, first at element "
-            f"{e}; likely cause: the step dt = {dt:.3g} s exceeds the stability bound "
+            f"{e}; likely cause: the step dt = {dt:.3g} s against the stability bound "
             f"{bound.dt_max:.3g} s (limited by the {bound.limited_by}); a stable step is "
-            f"dt <= {0.7 * bound.dt_max:.3g} s")
+            f"dt <= {safety * bound.dt_max:.3g} s")
 
 
 def simulate(scene: Scene, progress: bool | None = None, state: State | None = None,
@@ -61,64 +59,72 @@ def simulate(scene: Scene, progress: bool | None = None, state: State | None = N
     model = model or build_model(scene)
     state = initial_state(scene, model) if state is None else state.copy()
     dt = choose_dt(model, sim.dt, sim.step_safety)
-    t0 = state.time
-    nsteps = max(0, int(math.ceil((sim.duration - t0) / dt - 1e-9)))
+    nsteps = max(0, int(math.ceil((sim.duration - state.time) / dt - 1e-9)))
     rec_every = max(1, int(round(sim.record_interval / dt)))
     frame_every = max(1, int(round(sim.frame_interval / dt)))
-    nrec = nsteps // rec_every + 1 + (1 if nsteps % rec_every else 0)
     n, nb = model.elements, model.blades
-    times = np.empty(nrec)
-    contact = np.empty((nrec, nb, L.CT_SIZE))
-    acc = np.empty((nrec, L.ACC_SIZE))
-    tip = np.empty((nrec, 3))
-    f_time, f_c, f_t, f_v, f_w, f_i = [], [], [], [], [], []
-
-    def record(i):
-        times[i] = state.time
-        contact[i] = state.table
-        acc[i] = state.acc
-        tip[i] = state.c[-1] + 0.5 * model.length[-1] * state.t[-1]
-
-    def frame():
-        f_time.append(state.time)
-        for lst, arr in ((f_c, state.c), (f_t, state.t), (f_v, state.v), (f_w, state.w),
-                         (f_i, state.intact)):
-            lst.append(arr.copy())
-
-    args = _kernel_args(model, state)
+    nrec = nsteps // rec_every + 2
+    nfr = nsteps // frame_every + 2
+    rec = dict(time=np.empty(nrec), contact=np.empty((nrec, nb, L.CT_SIZE)),
+               acc=np.empty((nrec, L.ACC_SIZE)), tip=np.empty((nrec, 3)))
+    fr = dict(time=np.empty(nfr), c=np.empty((nfr, n, 3)), t=np.empty((nfr, n, 3)),
+              v=np.empty((nfr, n, 3)), w=np.empty((nfr, n, 3)),
+              intact=np.empty((nfr, n), dtype=np.bool_))
+    # record 0 and frame 0: the state at the start
+    rec["time"][0], rec["contact"][0], rec["acc"][0] = state.time, state.table, state.acc
+    rec["tip"][0] = state.c[-1] + 0.5 * model.length[-1] * state.t[-1]
+    fr["time"][0] = state.time
+    for k in ("c", "t", "v", "w", "intact"):
+        fr[k][0] = getattr(state, k)
+    counters = np.array([0, 1, 1], dtype=np.int64)
+    args = (state.c, state.t, state.v, state.w, model.mass, model.inertia, model.length,
+            state.intact, *model.joint_args(), state.G, state.U_joint, state.table,
+            state.acc, state.cuts, state.peak, dt)
+    bufs = (rec_every, frame_every, rec["time"], rec["contact"], rec["acc"], rec["tip"],
+            fr["time"], fr["c"], fr["t"], fr["v"], fr["w"], fr["intact"], counters)
     tc = _time.perf_counter()
-    advance(*args, dt, 0)  # compiles the kernel, or loads it from the cache
+    advance(*args, 0, *bufs)  # compiles the kernel, or loads it from the cache
     compile_time = _time.perf_counter() - tc
-    record(0)
-    frame()
-    irec, done, message, complete = 1, 0, "", True
+    done, chunk, complete, message = 0, min(nsteps, 1000), True, ""
     tw = _time.perf_counter()
     bar = tqdm(total=nsteps, unit="step", delay=PROGRESS_DELAY, leave=False,
                disable=progress is False)
     try:
         while done < nsteps:
-            chunk = min(rec_every, nsteps - done)
-            taken = advance(*args, dt, chunk)
+            chunk = min(chunk, nsteps - done)
+            t0 = _time.perf_counter()
+            taken = advance(*args, chunk, *bufs)
+            spent = _time.perf_counter() - t0
             done += taken
             bar.update(taken)
-            if taken < chunk or not (np.isfinite(state.c).all() and
-                                     np.isfinite(state.v).all()):
-                complete, message = False, _instability_message(model, state, dt)
+            if taken < chunk or not (np.isfinite(state.c).all()
+                                     and np.isfinite(state.v).all()):
+                complete = False
+                message = _instability_message(model, state, dt, sim.step_safety)
                 break
-            record(irec)
-            irec += 1
-            if done % frame_every < chunk or done == nsteps:
-                frame()
+            chunk = max(1, int(chunk * CHUNK_SECONDS / max(spent, 1e-6)))
     finally:
         bar.close()
     wall = _time.perf_counter() - tw
+    # the end state is always the last record (and frame)
+    ir, jf = int(counters[1]), int(counters[2])
+    if rec["time"][ir - 1] != state.time:
+        rec["time"][ir], rec["contact"][ir], rec["acc"][ir] = state.time, state.table, \
+            state.acc
+        rec["tip"][ir] = state.c[-1] + 0.5 * model.length[-1] * state.t[-1]
+        ir += 1
+    if fr["time"][jf - 1] != state.time:
+        fr["time"][jf] = state.time
+        for k in ("c", "t", "v", "w", "intact"):
+            fr[k][jf] = getattr(state, k)
+        jf += 1
     ncut = int(state.acc[L.A_NCUTS])
-    result = Result(scene=scene, model=model, dt=dt, time=times[:irec].copy(),
-                    contact=contact[:irec].copy(), acc=acc[:irec].copy(),
-                    tip=tip[:irec].copy(), cuts=state.cuts[:ncut].copy(),
+    result = Result(scene=scene, model=model, dt=dt, time=rec["time"][:ir].copy(),
+                    contact=rec["contact"][:ir].copy(), acc=rec["acc"][:ir].copy(),
+                    tip=rec["tip"][:ir].copy(), cuts=state.cuts[:ncut].copy(),
                     peak_force=state.peak.copy(),
-                    frames=Frames(np.array(f_time), np.array(f_c), np.array(f_t),
-                                  np.array(f_v), np.array(f_w), np.array(f_i)),
+                    frames=Frames(*(fr[k][:jf].copy() for k in
+                                    ("time", "c", "t", "v", "w", "intact"))),
                     final=state, wall_time=wall, compile_time=compile_time,
                     complete=complete, message=message, version=__version__)
     if not complete:

@@ -187,6 +187,8 @@ class Scene:
     initial_displacement: Any = None
     #: API only: initial node velocities, shape (elements + 1, 3), m/s; row 0 must be 0.
     initial_velocity: Any = None
+    #: API only: joints broken from the start (joint j is below element j; 0 = clamp).
+    broken_joints: list = field(default_factory=list)
 
     def validated(self) -> "Scene":
         """Check every key; raise :class:`SceneError` naming the first bad one."""
@@ -256,6 +258,9 @@ def validate(scene: Scene) -> None:
         if f.shape != (3,) or not np.all(np.isfinite(f)):
             raise SceneError(f"point_loads[{i}].force", load.force,
                              "three finite numbers in N")
+    for i, j in enumerate(scene.broken_joints):
+        if isinstance(j, bool) or not isinstance(j, (int, np.integer)) or not 0 <= j < n:
+            raise SceneError(f"broken_joints[{i}]", j, f"an integer in [0, {n - 1}]")
     for name in ("initial_displacement", "initial_velocity"):
         a = getattr(scene, name)
         if a is None:
@@ -303,9 +308,7 @@ def _toml_value(v) -> str:
         return "true" if v else "false"
     if isinstance(v, str):
         return f'"{v}"'
-    if isinstance(v, float):
-        return repr(v)
-    return str(v)
+    return repr(v)  # int, or float in its shortest round-trip form
 
 
 def to_toml(scene: Scene | None = None) -> str:

@@ -5,7 +5,7 @@ place a non-SI number is turned into an SI one.
 """
 import math
 
-G_PER_CM_TO_KG_PER_M = 0.1  # 1 g/cm = 1e-3 kg / 1e-2 m
+KG_PER_M_TO_G_PER_CM = 10.0  # 1 kg/m = 1e3 g / 1e2 cm
 
 
 def deg_to_rad(angle_deg):
@@ -25,7 +25,7 @@ def per_degree_to_per_radian(value_per_deg):
 
 def g_per_cm_to_kg_per_m(value_g_per_cm):
     """Mass per length in g/cm -> kg/m."""
-    return value_g_per_cm * G_PER_CM_TO_KG_PER_M
+    return value_g_per_cm / KG_PER_M_TO_G_PER_CM
 
 
 def rpm_to_rad_per_s(rpm):

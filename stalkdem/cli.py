@@ -1,0 +1,151 @@
+"""The command line: ``stalkdem scene``, ``stalkdem run``, ``stalkdem export``.
+
+Writers (HDF5, LIGGGHTS, YADE, VTK) are found through the ``stalkdem.writers`` entry
+points, so that stalkdem itself never imports the exporters package. Every output is
+first written into a temporary folder beside OUTDIR and moved in only when complete: a
+bad scene or a failed run leaves OUTDIR as it was.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import tempfile
+from importlib.metadata import entry_points
+from pathlib import Path
+
+from . import presets
+from .scene import SceneError, load_scene, to_toml
+
+#: exit status for bad input (scene or arguments)
+EXIT_BAD_INPUT = 2
+#: exit status for a run that went unstable (what was recorded is still written)
+EXIT_UNSTABLE = 3
+#: writers run by ``stalkdem run`` unless --no-export
+DEFAULT_WRITERS = ("hdf5", "liggghts", "yade", "vtk")
+
+
+def writers() -> dict:
+    return {ep.name: ep for ep in entry_points(group="stalkdem.writers")}
+
+
+def load(path):
+    """Read a saved result (``result.h5``) back into a :class:`stalkdem.Result`."""
+    eps = {ep.name: ep for ep in entry_points(group="stalkdem.readers")}
+    if "hdf5" not in eps:
+        raise RuntimeError("no HDF5 reader installed (pip install -e . registers it)")
+    return eps["hdf5"].load()(path)
+
+
+def _publish(tmp: Path, outdir: Path) -> None:
+    """Move every entry of the finished temporary folder into outdir."""
+    outdir.mkdir(parents=True, exist_ok=True)
+    for entry in tmp.iterdir():
+        target = outdir / entry.name
+        if target.is_dir() and not target.is_symlink():
+            old = outdir / f".{entry.name}.old-{os.getpid()}"
+            target.rename(old)
+            entry.rename(target)
+            shutil.rmtree(old)
+        else:
+            os.replace(entry, target)
+
+
+def _write_outputs(result, outdir: Path, names) -> None:
+    from .plotting import contact_force_plot
+    outdir = outdir.resolve()
+    outdir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.partial-", dir=outdir.parent))
+    try:
+        (tmp / "summary.json").write_text(json.dumps(result.summary(), indent=2))
+        contact_force_plot(result, tmp / "contact_force.png")
+        available = writers()
+        for name in names:
+            if name not in available:
+                raise RuntimeError(f"writer '{name}' is not installed (have: "
+                                   f"{', '.join(sorted(available)) or 'none'})")
+            available[name].load()(result, tmp)
+        _publish(tmp, outdir)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _cmd_scene(args) -> int:
+    sys.stdout.write(to_toml(presets.PRESETS[args.preset]()))
+    return 0
+
+
+def _cmd_run(args) -> int:
+    from .run import InstabilityError, simulate
+    try:
+        scene = load_scene(args.scene) if args.scene else presets.PRESETS[args.preset]()
+    except (SceneError, OSError) as exc:
+        print(f"stalkdem: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    names = () if args.no_export else DEFAULT_WRITERS
+    status = 0
+    try:
+        result = simulate(scene, progress=not args.quiet and None)
+    except InstabilityError as exc:
+        print(f"stalkdem: error: {exc}", file=sys.stderr)
+        result, status = exc.result, EXIT_UNSTABLE
+        names = [n for n in names if n == "hdf5"]
+    _write_outputs(result, Path(args.output), names)
+    if not args.quiet:
+        print(result)
+        print(f"  written to {Path(args.output).resolve()}")
+    return status
+
+
+def _cmd_export(args) -> int:
+    available = writers()
+    if args.to not in available:
+        print(f"stalkdem: error: --to {args.to!r}: allowed: "
+              f"{', '.join(sorted(available))}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        result = load(args.result)
+    except (OSError, KeyError, ValueError) as exc:
+        print(f"stalkdem: error: cannot read {args.result}: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    outdir = Path(args.output).resolve()
+    outdir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.partial-", dir=outdir.parent))
+    try:
+        available[args.to].load()(result, tmp)
+        _publish(tmp, outdir)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    print(f"written {args.to} export of {args.result} to {outdir}")
+    return 0
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="stalkdem", description="Simulate a straw "
+                                "chopper cutting a crop stalk (bonded-rod DEM).")
+    sub = p.add_subparsers(dest="command", required=True)
+    ps = sub.add_parser("scene", help="print a full scene file, every key commented")
+    ps.add_argument("--preset", choices=sorted(presets.PRESETS), default="default")
+    ps.set_defaults(func=_cmd_scene)
+    pr = sub.add_parser("run", help="run a scene (the default scene if none is given)")
+    pr.add_argument("scene", nargs="?", help="TOML scene file")
+    pr.add_argument("-o", "--output", default="stalkdem-out", help="output folder")
+    pr.add_argument("--preset", choices=sorted(presets.PRESETS), default="default",
+                    help="scene to run when no file is given")
+    pr.add_argument("--no-export", action="store_true",
+                    help="write only summary.json and contact_force.png")
+    pr.add_argument("-q", "--quiet", action="store_true")
+    pr.set_defaults(func=_cmd_run)
+    pe = sub.add_parser("export", help="export a saved run without running again")
+    pe.add_argument("result", help="result.h5 of a run")
+    pe.add_argument("--to", required=True, help="liggghts, yade, vtk or hdf5")
+    pe.add_argument("-o", "--output", required=True, help="output folder")
+    pe.set_defaults(func=_cmd_export)
+    args = p.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
