@@ -1,0 +1,66 @@
+"""`stalkdem` end to end: scene template, a run into a folder, bad scenes refused."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+SUMMARY_KEYS = {"cuts", "segments", "stalk_length_m", "stalk_mass_kg",
+                "peak_contact_force_N", "knife_work_J", "energy_per_cut_J",
+                "mean_power_W", "energy_balance_rel_error", "steps", "dt_s",
+                "wall_time_s"}
+
+
+def stalkdem(*args):
+    return subprocess.run([sys.executable, "-m", "stalkdem.cli", *args],
+                          capture_output=True, text=True, timeout=600)
+
+
+def test_scene_prints_every_section():
+    p = stalkdem("scene")
+    assert p.returncode == 0
+    for sec in ("[stalk]", "[rotor]", "[contact]", "[cut]", "[simulation]"):
+        assert sec in p.stdout
+    for key in ("elements = 15", "rpm = 3800.0", 'dt = "auto"', "duration = 0.06"):
+        assert key in p.stdout
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "out"
+    p = stalkdem("run", "-o", str(out))
+    assert p.returncode == 0, p.stderr
+    return out
+
+
+def test_run_writes_summary_plot_and_result(run_dir):
+    for name in ("summary.json", "contact_force.png", "result.h5"):
+        assert (run_dir / name).is_file(), name
+    s = json.loads((run_dir / "summary.json").read_text())
+    assert SUMMARY_KEYS <= set(s)
+    assert s["cuts"] >= 3 and len(s["segments"]) == s["cuts"]
+    for seg in s["segments"]:
+        assert {"length_m", "mass_kg", "elements", "com_velocity_m_s"} <= set(seg)
+    assert s["stalk_length_m"] == pytest.approx(0.3)
+    assert s["stalk_mass_kg"] == pytest.approx(0.3 * 1.4e-3)
+    assert s["energy_per_cut_J"] == pytest.approx(s["knife_work_J"] / s["cuts"])
+    assert not any(p.name.startswith(".") for p in run_dir.parent.iterdir())
+
+
+@pytest.mark.parametrize("text, key", [
+    ("[stalk]\nelements = -3\n", "stalk.elements"),
+    ("[rotor]\nrpm = \"fast\"\n", "rotor.rpm"),
+    ("[simulation]\ntimestep = 1e-6\n", "simulation.timestep"),
+    ("[stalk\n", "scene.toml"),
+])
+def test_bad_scene_exits_2_and_leaves_outdir_alone(tmp_path, text, key):
+    scene = tmp_path / "scene.toml"
+    scene.write_text(text)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "summary.json").write_text("earlier run")
+    p = stalkdem("run", str(scene), "-o", str(out))
+    assert p.returncode == 2
+    assert key in p.stderr and "not allowed" in p.stderr
+    assert (out / "summary.json").read_text() == "earlier run"
+    assert sorted(x.name for x in out.iterdir()) == ["summary.json"]
