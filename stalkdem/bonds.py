@@ -9,7 +9,8 @@ vertical direction). While intact a joint carries
     U = k|g|^2 / 2;
   * a bending spring on the angle theta between the two elements' axes, U = k_b theta^2/2,
     torque -k_b theta e (e the unit axis of the bend);
-  * a bending damper on the relative angular velocity perpendicular to m, -c_b dw.
+  * a bending damper on the relative angular velocity, -c_b (w_j - w_{j-1}); it is
+    applied implicitly, in its own sub-step (:mod:`stalkdem.damping`).
 A broken joint carries nothing, for good. Twist is not modelled (a thin axisymmetric rod).
 """
 import math
@@ -20,9 +21,9 @@ from .vec import cross, dot, norm
 
 
 @njit(cache=True)
-def _joint(j, c, t, w, length, k_n, k_s, k_b, c_b, base_point, base_tangent, G):
-    """Energy of joint j; adds its spring forces/torques to G[0] and its damper
-    torques to G[1] (G[k, e] = force(3), torque(3) of class k on element e)."""
+def _joint(j, c, t, length, k_n, k_s, k_b, base_point, base_tangent, G):
+    """Energy of joint j; adds its spring forces and torques to G[0]
+    (G[k, e] = force(3), torque(3) of class k on element e)."""
     e = j
     lb = 0.5 * length[e]
     # bottom end B of element j
@@ -61,15 +62,6 @@ def _joint(j, c, t, w, length, k_n, k_s, k_b, c_b, base_point, base_tangent, G):
     if sn > 1e-300:
         s = -k_b[j] * theta / sn
         tq0, tq1, tq2 = s * x0, s * x1, s * x2
-    # bending damper on the relative angular velocity perpendicular to m
-    if j == 0:
-        dw0, dw1, dw2 = w[e, 0], w[e, 1], w[e, 2]
-    else:
-        dw0, dw1, dw2 = w[e, 0] - w[e - 1, 0], w[e, 1] - w[e - 1, 1], w[e, 2] - w[e - 1, 2]
-    dpar = dot(dw0, dw1, dw2, m0, m1, m2)
-    dw0, dw1, dw2 = dw0 - dpar * m0, dw1 - dpar * m1, dw2 - dpar * m2
-    cb = c_b[j]
-    d0, d1, d2 = -cb * dw0, -cb * dw1, -cb * dw2
     # element j: force f at its bottom end (arm -lb t_b)
     r0, r1, r2 = cross(-lb * tb0, -lb * tb1, -lb * tb2, f0, f1, f2)
     G[0, e, 0] += f0
@@ -78,9 +70,6 @@ def _joint(j, c, t, w, length, k_n, k_s, k_b, c_b, base_point, base_tangent, G):
     G[0, e, 3] += r0 + tq0
     G[0, e, 4] += r1 + tq1
     G[0, e, 5] += r2 + tq2
-    G[1, e, 3] += d0
-    G[1, e, 4] += d1
-    G[1, e, 5] += d2
     if j > 0:
         la = 0.5 * length[e - 1]
         r0, r1, r2 = cross(la * ta0, la * ta1, la * ta2, -f0, -f1, -f2)
@@ -90,23 +79,19 @@ def _joint(j, c, t, w, length, k_n, k_s, k_b, c_b, base_point, base_tangent, G):
         G[0, e - 1, 3] += r0 - tq0
         G[0, e - 1, 4] += r1 - tq1
         G[0, e - 1, 5] += r2 - tq2
-        G[1, e - 1, 3] -= d0
-        G[1, e - 1, 4] -= d1
-        G[1, e - 1, 5] -= d2
     return energy
 
 
 @njit(cache=True)
-def joint_forces(c, t, w, length, intact, k_n, k_s, k_b, c_b, base_point,
-                 base_tangent, G, U_joint):
-    """Add the spring forces and torques of every intact joint to G[0] and the bending
-    damper torques to G[1]; store each joint's elastic energy in U_joint. Returns the
-    total elastic energy of the joints (J)."""
+def joint_forces(c, t, length, intact, k_n, k_s, k_b, base_point, base_tangent, G,
+                 U_joint):
+    """Add the spring forces and torques of every intact joint to G[0]; store each
+    joint's elastic energy in U_joint. Returns the total elastic energy of the joints
+    (J)."""
     total = 0.0
     for j in range(c.shape[0]):
         if intact[j]:
-            u = _joint(j, c, t, w, length, k_n, k_s, k_b, c_b, base_point,
-                       base_tangent, G)
+            u = _joint(j, c, t, length, k_n, k_s, k_b, base_point, base_tangent, G)
         else:
             u = 0.0
         U_joint[j] = u

@@ -95,7 +95,7 @@ def blade_contact_point(hx, hy, hz, tx, ty, tz, c, t, length, xtol, maxpen):
 @njit(cache=True)
 def contact_forces(rotor, contact, time, c, t, v, w, length, G, table):
     """Find each blade's contact, fill its row of ``table`` (layout.CT_*) and add the
-    force and torque on the element to G[2]. Returns the elastic energy in the contact
+    force and torque on the element to G[1]. Returns the elastic energy in the contact
     springs (J)."""
     energy = 0.0
     nb = int(rotor[R_BLADES])
@@ -129,12 +129,12 @@ def contact_forces(rotor, contact, time, c, t, v, w, length, G, table):
         a0, a1, a2, b0, b1, b2 = lever_rule(s, f0, f1, f2)
         r10, r11, r12 = cross(-lh * t[e, 0], -lh * t[e, 1], -lh * t[e, 2], a0, a1, a2)
         r20, r21, r22 = cross(lh * t[e, 0], lh * t[e, 1], lh * t[e, 2], b0, b1, b2)
-        G[2, e, 0] += f0
-        G[2, e, 1] += f1
-        G[2, e, 2] += f2
-        G[2, e, 3] += r10 + r20
-        G[2, e, 4] += r11 + r21
-        G[2, e, 5] += r12 + r22
+        G[1, e, 0] += f0
+        G[1, e, 1] += f1
+        G[1, e, 2] += f2
+        G[1, e, 3] += r10 + r20
+        G[1, e, 4] += r11 + r21
+        G[1, e, 5] += r12 + r22
         # reaction on the knife: torque the drive must supply about the shaft axis
         sx, sy, sz = shaft_position(rotor, time)
         q0, q1, q2 = cross(mx - sx, my - sy, mz - sz, f0, f1, f2)

@@ -2,14 +2,18 @@
 
 Each rigid element has a centre c, a unit axis t, a velocity v and an angular velocity
 w perpendicular to t (a thin rod: no spin about its own axis). One step is
-kick (half), drift (c += v dt; t rotated by w dt, exactly), forces at the new
-positions (bonds, contact, cut, gravity, loads, damping), kick (half). For the
-conservative part this is the symplectic Stoermer-Verlet scheme on each element's
-configuration space (the rotation drift is the exact flow of the free rigid rod);
-velocity-dependent forces (dampers) use the half-step velocities.
+  dampers for dt/2 (implicit, :mod:`stalkdem.damping`),
+  kick (dt/2), drift (c += v dt; t rotated by w dt, exactly), forces at the new
+  positions (joint springs, gravity, point loads, blade contact), cut rule, kick (dt/2),
+  dampers for dt/2.
+For the conservative part this is the symplectic Stoermer-Verlet scheme on each
+element's configuration space (the rotation drift is the exact flow of the free rigid
+rod); the Strang splitting with the damper sub-steps keeps it second order. The blade
+contact's damper is explicit and uses the half-step velocities.
 
-Work of non-conservative forces over a step is dt/2 (F_n + F_n+1) . V_n+1/2 for each
-class of force, so that the energy balance closes to the scheme's order.
+Work of the non-conservative forces over a step is dt/2 (F_n + F_n+1) . V_n+1/2 for
+each class of force, and the dampers' dissipation is the kinetic energy their sub-steps
+remove, so that the energy balance closes to the scheme's order.
 """
 import math
 
@@ -19,16 +23,17 @@ from numba import njit
 from .bonds import joint_forces
 from .contact import contact_forces
 from .cut import apply_cuts
+from .damping import damping_substep
 from .layout import (A_D_CDAMP, A_D_CSLIDE, A_D_DAMPERS, A_KINETIC, A_STEPS, A_TIME,
                      A_U_BONDS, A_U_CONTACT, A_U_GRAVITY, A_W_DRIVE, A_W_KNIFE,
                      A_W_LOADS, A_W_STALK, CT_PDAMP, CT_PDRIVE, CT_PKNIFE, CT_PSLIDE,
                      CT_PSTALK)
 from .vec import cross
 
-#: force classes in G[k]: 0 springs and gravity (conservative), 1 dampers,
-#: 2 blade contact, 3 point loads
-K_SPRING, K_DAMPER, K_CONTACT, K_LOAD = 0, 1, 2, 3
-N_CLASSES = 4
+#: force classes in G[k]: 0 springs and gravity (conservative), 1 blade contact,
+#: 2 point loads
+K_SPRING, K_CONTACT, K_LOAD = 0, 1, 2
+N_CLASSES = 3
 
 
 @njit(cache=True)
@@ -56,15 +61,13 @@ def compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b
                    load_force, rotor, contact, G, U_joint, table, acc):
     """All forces and torques at the current positions into G; energies into acc."""
     G[:] = 0.0
-    acc[A_U_BONDS] = joint_forces(c, t, w, length, intact, k_n, k_s, k_b, c_b,
-                                  base_point, base_tangent, G, U_joint)
+    acc[A_U_BONDS] = joint_forces(c, t, length, intact, k_n, k_s, k_b, base_point,
+                                  base_tangent, G, U_joint)
     ug = 0.0
     for e in range(c.shape[0]):
         for d in range(3):
             G[K_SPRING, e, d] += mass[e] * gravity[d]
             ug -= mass[e] * gravity[d] * c[e, d]
-            G[K_DAMPER, e, d] -= global_damping * mass[e] * v[e, d]
-            G[K_DAMPER, e, 3 + d] -= global_damping * inertia[e] * w[e, d]
     acc[A_U_GRAVITY] = ug
     for i in range(load_elem.shape[0]):
         e = load_elem[i]
@@ -93,12 +96,12 @@ def _class_power(G, k, v, w):
 @njit(cache=True)
 def _kick(G, mass, inertia, t, v, w, h):
     for e in range(v.shape[0]):
-        fx = G[0, e, 0] + G[1, e, 0] + G[2, e, 0] + G[3, e, 0]
-        fy = G[0, e, 1] + G[1, e, 1] + G[2, e, 1] + G[3, e, 1]
-        fz = G[0, e, 2] + G[1, e, 2] + G[2, e, 2] + G[3, e, 2]
-        qx = G[0, e, 3] + G[1, e, 3] + G[2, e, 3] + G[3, e, 3]
-        qy = G[0, e, 4] + G[1, e, 4] + G[2, e, 4] + G[3, e, 4]
-        qz = G[0, e, 5] + G[1, e, 5] + G[2, e, 5] + G[3, e, 5]
+        fx = G[0, e, 0] + G[1, e, 0] + G[2, e, 0]
+        fy = G[0, e, 1] + G[1, e, 1] + G[2, e, 1]
+        fz = G[0, e, 2] + G[1, e, 2] + G[2, e, 2]
+        qx = G[0, e, 3] + G[1, e, 3] + G[2, e, 3]
+        qy = G[0, e, 4] + G[1, e, 4] + G[2, e, 4]
+        qz = G[0, e, 5] + G[1, e, 5] + G[2, e, 5]
         # only the torque perpendicular to the axis turns a thin rod
         qt = qx * t[e, 0] + qy * t[e, 1] + qz * t[e, 2]
         qx, qy, qz = qx - qt * t[e, 0], qy - qt * t[e, 1], qz - qt * t[e, 2]
@@ -125,13 +128,16 @@ def kinetic_energy(mass, inertia, v, w):
 @njit(cache=True)
 def step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_point,
          base_tangent, gravity, global_damping, load_elem, load_force, rotor, contact,
-         G, U_joint, table, acc, cuts, peak, dt):
+         G, U_joint, table, acc, cuts, peak, scratch, dt):
     """Advance the state (c, t, v, w, intact, G, table, acc, cuts, peak) by one step dt.
-    G, table and acc must hold the forces of the current state on entry."""
+    G, table and acc must hold the forces of the current state on entry; ``scratch``
+    is a work array of shape (E, 2)."""
     h = 0.5 * dt
+    ke0 = acc[A_KINETIC]
+    damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping, h, scratch)
+    acc[A_D_DAMPERS] += ke0 - kinetic_energy(mass, inertia, v, w)
     _kick(G, mass, inertia, t, v, w, h)
     # powers of the old forces with the half-step velocities
-    p_damp = _class_power(G, K_DAMPER, v, w)
     p_load = _class_power(G, K_LOAD, v, w)
     p_stalk = _class_power(G, K_CONTACT, v, w)
     nb = table.shape[0]
@@ -155,7 +161,6 @@ def step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_poi
                    base_point, base_tangent, gravity, global_damping, load_elem,
                    load_force, rotor, contact, G, U_joint, table, acc)
     apply_cuts(contact, table, intact, U_joint, acc, cuts)
-    p_damp += _class_power(G, K_DAMPER, v, w)
     p_load += _class_power(G, K_LOAD, v, w)
     p_stalk += _class_power(G, K_CONTACT, v, w)
     for b in range(nb):
@@ -166,7 +171,6 @@ def step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_poi
         f = abs(table[b, 3])
         if f > peak[b]:
             peak[b] = f
-    acc[A_D_DAMPERS] -= h * p_damp
     acc[A_W_LOADS] += h * p_load
     acc[A_W_STALK] += h * p_stalk
     acc[A_W_KNIFE] += h * p_knife
@@ -174,7 +178,11 @@ def step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_poi
     acc[A_D_CDAMP] += h * p_cdamp
     acc[A_D_CSLIDE] += h * p_cslide
     _kick(G, mass, inertia, t, v, w, h)
-    acc[A_KINETIC] = kinetic_energy(mass, inertia, v, w)
+    ke2 = kinetic_energy(mass, inertia, v, w)
+    damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping, h, scratch)
+    ke3 = kinetic_energy(mass, inertia, v, w)
+    acc[A_D_DAMPERS] += ke2 - ke3
+    acc[A_KINETIC] = ke3
     acc[A_STEPS] += 1.0
 
 
@@ -189,10 +197,11 @@ def advance(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_
     preallocated buffers; ``counters`` = [steps since the start, records written,
     frames written]. Stops early (returning the steps taken) at a non-finite state."""
     last = c.shape[0] - 1
+    scratch = np.empty((c.shape[0], 2))
     for i in range(nsteps):
         step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_point,
              base_tangent, gravity, global_damping, load_elem, load_force, rotor,
-             contact, G, U_joint, table, acc, cuts, peak, dt)
+             contact, G, U_joint, table, acc, cuts, peak, scratch, dt)
         if not math.isfinite(acc[A_KINETIC]):
             return i + 1
         counters[0] += 1

@@ -80,7 +80,7 @@ class State:
     v: np.ndarray        # (E, 3) velocities of the centres, m/s
     w: np.ndarray        # (E, 3) angular velocities (perpendicular to t), rad/s
     intact: np.ndarray   # (E,) bool, joint j below element j holds
-    G: np.ndarray        # (4, E, 6) force and torque by class at the current state
+    G: np.ndarray        # (3, E, 6) force and torque by class (integrator.K_*)
     U_joint: np.ndarray  # (E,) elastic energy per joint, J
     table: np.ndarray    # (blades, layout.CT_SIZE) contact per blade
     acc: np.ndarray      # (layout.ACC_SIZE,) time, works, energies, counters

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from . import layout as L
+from .integrator import N_CLASSES
 from .model import Model, State, node_positions, refresh_forces
 from .scene import Scene, to_dict
 from .segments import Piece, find_pieces
@@ -37,7 +38,7 @@ class Frames:
         n, b = model.elements, model.blades
         s = State(c=self.c[i].copy(), t=self.t[i].copy(), v=self.v[i].copy(),
                w=self.w[i].copy(), intact=self.intact[i].copy(),
-               G=np.zeros((4, n, 6)), U_joint=np.zeros(n),
+               G=np.zeros((N_CLASSES, n, 6)), U_joint=np.zeros(n),
                table=np.zeros((b, L.CT_SIZE)), acc=np.zeros(L.ACC_SIZE),
                cuts=np.zeros((n, L.CUT_SIZE)), peak=np.zeros(b))
         s.acc[L.A_TIME] = self.time[i]

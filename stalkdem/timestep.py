@@ -10,7 +10,9 @@ its Gershgorin row sums and added by Weyl's inequality:
     moves by 1/m along the axis and 1/m + (l/2)^2/J = 4/m across it),
   * bending springs (on the elements' rotational inertias J),
   * the blade contact spring at the lightest element end (4/m),
-  * bending dampers, the contact damper and the global damping rate.
+  * the blade contact's damper (explicit).
+The joints' bending dampers and the global damping are applied implicitly
+(:mod:`stalkdem.damping`) and do not bound the step.
 The automatic step is ``step_safety`` times this bound.
 """
 from __future__ import annotations
@@ -54,7 +56,7 @@ def stability_bound(model: Model) -> StepBound:
         "joint springs": _chain_row_bound(k_t, ends, cross_couple),
         "bending springs": _chain_row_bound(model.k_b, 1.0 / J, 1.0 / J),
     }
-    gamma = _chain_row_bound(model.c_b, 1.0 / J, 1.0 / J) + model.global_damping
+    gamma = 0.0
     if model.blades > 0:
         terms["blade contact spring"] = model.contact[L.C_SPRING] * ends.max()
         gamma += model.contact[L.C_DAMPER] * ends.max()

@@ -110,7 +110,7 @@ def test_contact_force_is_eq2_with_eq3_velocity():
     assert abs(row[L.CT_FT]) == pytest.approx(0.1 * abs(fz), rel=1e-6)
     # the element gets the whole force, and its moment about the centre
     f = np.array([0, 0, fz]) + row[L.CT_FT] * t[0]
-    np.testing.assert_allclose(G[2, 0, :3], f, rtol=1e-12)
+    np.testing.assert_allclose(G[1, 0, :3], f, rtol=1e-12)
     ms = p1 + s * (p2 - p1)
-    np.testing.assert_allclose(G[2, 0, 3:], np.cross(ms - c[0], f), rtol=1e-10,
+    np.testing.assert_allclose(G[1, 0, 3:], np.cross(ms - c[0], f), rtol=1e-10,
                                atol=1e-15)
