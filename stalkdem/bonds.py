@@ -17,69 +17,11 @@ import math
 
 from numba import njit
 
-from .vec import cross, dot, norm
+from .vec import cross, dot
 
-
-@njit(cache=True)
-def _joint(j, c, t, length, k_n, k_s, k_b, base_point, base_tangent, G):
-    """Energy of joint j; adds its spring forces and torques to G[0]
-    (G[k, e] = force(3), torque(3) of class k on element e)."""
-    e = j
-    lb = 0.5 * length[e]
-    # bottom end B of element j
-    tb0, tb1, tb2 = t[e, 0], t[e, 1], t[e, 2]
-    b0, b1, b2 = c[e, 0] - lb * tb0, c[e, 1] - lb * tb1, c[e, 2] - lb * tb2
-    if j == 0:
-        a0, a1, a2 = base_point[0], base_point[1], base_point[2]
-        ta0, ta1, ta2 = base_tangent[0], base_tangent[1], base_tangent[2]
-    else:
-        la = 0.5 * length[e - 1]
-        ta0, ta1, ta2 = t[e - 1, 0], t[e - 1, 1], t[e - 1, 2]
-        a0, a1, a2 = c[e - 1, 0] + la * ta0, c[e - 1, 1] + la * ta1, c[e - 1, 2] + la * ta2
-    g0, g1, g2 = b0 - a0, b1 - a1, b2 - a2
-    m0, m1, m2 = ta0 + tb0, ta1 + tb1, ta2 + tb2
-    mn = norm(m0, m1, m2)
-    if mn > 1e-12:
-        m0, m1, m2 = m0 / mn, m1 / mn, m2 / mn
-    else:
-        m0, m1, m2 = tb0, tb1, tb2
-    gpar = dot(g0, g1, g2, m0, m1, m2)
-    p0, p1, p2 = g0 - gpar * m0, g1 - gpar * m1, g2 - gpar * m2
-    kn, ks = k_n[j], k_s[j]
-    energy = 0.5 * kn * gpar * gpar + 0.5 * ks * dot(p0, p1, p2, p0, p1, p2)
-    # bending angle between the axes
-    x0, x1, x2 = cross(ta0, ta1, ta2, tb0, tb1, tb2)
-    sn = norm(x0, x1, x2)
-    cs = dot(ta0, ta1, ta2, tb0, tb1, tb2)
-    theta = math.atan2(sn, cs)
-    energy += 0.5 * k_b[j] * theta * theta
-    # force on B (element j); its reaction on A (element j-1)
-    f0 = -(kn * gpar * m0 + ks * p0)
-    f1 = -(kn * gpar * m1 + ks * p1)
-    f2 = -(kn * gpar * m2 + ks * p2)
-    # bending torque on element j, reaction on element j-1
-    tq0 = tq1 = tq2 = 0.0
-    if sn > 1e-300:
-        s = -k_b[j] * theta / sn
-        tq0, tq1, tq2 = s * x0, s * x1, s * x2
-    # element j: force f at its bottom end (arm -lb t_b)
-    r0, r1, r2 = cross(-lb * tb0, -lb * tb1, -lb * tb2, f0, f1, f2)
-    G[0, e, 0] += f0
-    G[0, e, 1] += f1
-    G[0, e, 2] += f2
-    G[0, e, 3] += r0 + tq0
-    G[0, e, 4] += r1 + tq1
-    G[0, e, 5] += r2 + tq2
-    if j > 0:
-        la = 0.5 * length[e - 1]
-        r0, r1, r2 = cross(la * ta0, la * ta1, la * ta2, -f0, -f1, -f2)
-        G[0, e - 1, 0] -= f0
-        G[0, e - 1, 1] -= f1
-        G[0, e - 1, 2] -= f2
-        G[0, e - 1, 3] += r0 - tq0
-        G[0, e - 1, 4] += r1 - tq1
-        G[0, e - 1, 5] += r2 - tq2
-    return energy
+#: below this sine of the bend angle (and for bends under 90 degrees) theta comes from
+#: the series of asin to s^9 (relative error below 3e-15), instead of atan2
+SMALL_ANGLE_SINE = 0.05
 
 
 @njit(cache=True)
@@ -87,13 +29,67 @@ def joint_forces(c, t, length, intact, k_n, k_s, k_b, base_point, base_tangent, 
                  U_joint):
     """Add the spring forces and torques of every intact joint to G[0]; store each
     joint's elastic energy in U_joint. Returns the total elastic energy of the joints
-    (J)."""
+    (J). One pass up the chain, carrying the top end of the element below."""
     total = 0.0
+    # lower partner of joint 0: the clamp
+    ax, ay, az = base_point[0], base_point[1], base_point[2]
+    tax, tay, taz = base_tangent[0], base_tangent[1], base_tangent[2]
     for j in range(c.shape[0]):
+        lb = 0.5 * length[j]
+        tbx, tby, tbz = t[j, 0], t[j, 1], t[j, 2]
+        cx, cy, cz = c[j, 0], c[j, 1], c[j, 2]
+        u = 0.0
         if intact[j]:
-            u = _joint(j, c, t, length, k_n, k_s, k_b, base_point, base_tangent, G)
-        else:
-            u = 0.0
+            # gap between the bottom end of element j and the top end below
+            gx, gy, gz = cx - lb * tbx - ax, cy - lb * tby - ay, cz - lb * tbz - az
+            mx, my, mz = tax + tbx, tay + tby, taz + tbz
+            mn = math.sqrt(mx * mx + my * my + mz * mz)
+            if mn > 1e-12:
+                mx, my, mz = mx / mn, my / mn, mz / mn
+            else:
+                mx, my, mz = tbx, tby, tbz
+            gp = gx * mx + gy * my + gz * mz
+            px, py, pz = gx - gp * mx, gy - gp * my, gz - gp * mz
+            kn, ks, kb = k_n[j], k_s[j], k_b[j]
+            # bend: theta = angle between the axes, about x = t_a x t_b
+            xx, xy, xz = cross(tax, tay, taz, tbx, tby, tbz)
+            sn2 = xx * xx + xy * xy + xz * xz
+            sn = math.sqrt(sn2)
+            cs = dot(tax, tay, taz, tbx, tby, tbz)
+            if cs > 0.0 and sn < SMALL_ANGLE_SINE:
+                # theta / sin(theta) by its series (asin), exact to round-off here
+                ratio = 1.0 + sn2 * (1.0 / 6.0 + sn2 * (3.0 / 40.0 + sn2 * (
+                    5.0 / 112.0 + sn2 * (35.0 / 1152.0))))
+                theta = sn * ratio
+            else:
+                theta = math.atan2(sn, cs)
+                ratio = theta / sn if sn > 1e-300 else 0.0
+            u = 0.5 * kn * gp * gp + 0.5 * ks * (px * px + py * py + pz * pz) \
+                + 0.5 * kb * theta * theta
+            # force on the bottom end of element j (reaction on the one below)
+            fx = -(kn * gp * mx + ks * px)
+            fy = -(kn * gp * my + ks * py)
+            fz = -(kn * gp * mz + ks * pz)
+            sb = -kb * ratio
+            qx, qy, qz = sb * xx, sb * xy, sb * xz
+            rx, ry, rz = cross(tbx, tby, tbz, fx, fy, fz)
+            G[0, j, 0] += fx
+            G[0, j, 1] += fy
+            G[0, j, 2] += fz
+            G[0, j, 3] += qx - lb * rx
+            G[0, j, 4] += qy - lb * ry
+            G[0, j, 5] += qz - lb * rz
+            if j > 0:
+                la = 0.5 * length[j - 1]
+                rx, ry, rz = cross(tax, tay, taz, fx, fy, fz)
+                G[0, j - 1, 0] -= fx
+                G[0, j - 1, 1] -= fy
+                G[0, j - 1, 2] -= fz
+                G[0, j - 1, 3] -= qx + la * rx
+                G[0, j - 1, 4] -= qy + la * ry
+                G[0, j - 1, 5] -= qz + la * rz
         U_joint[j] = u
         total += u
+        ax, ay, az = cx + lb * tbx, cy + lb * tby, cz + lb * tbz
+        tax, tay, taz = tbx, tby, tbz
     return total

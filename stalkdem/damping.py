@@ -16,8 +16,8 @@ from numba import njit
 
 @njit(cache=True)
 def damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping, h, work):
-    """Apply the dampers for a time h to w (and v); returns nothing. ``work`` is a
-    scratch array of shape (E, 2)."""
+    """Apply the dampers for a time h to w (and v); returns False when there is no
+    damper to apply (nothing changed). ``work`` is a scratch array of shape (E, 2)."""
     n = w.shape[0]
     a = global_damping * h
     if a > 0.0:
@@ -36,7 +36,7 @@ def damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping, h, work
             any_c = True
             break
     if not any_c and a == 0.0:
-        return
+        return False
     for e in range(n):
         ce = h * c_b[e] if intact[e] else 0.0
         cn = h * c_b[e + 1] if e + 1 < n and intact[e + 1] else 0.0
@@ -62,3 +62,4 @@ def damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping, h, work
         w[e, 0] -= wt * t[e, 0]
         w[e, 1] -= wt * t[e, 1]
         w[e, 2] -= wt * t[e, 2]
+    return True

@@ -26,8 +26,8 @@ from .cut import apply_cuts
 from .damping import damping_substep
 from .layout import (A_D_CDAMP, A_D_CSLIDE, A_D_DAMPERS, A_KINETIC, A_STEPS, A_TIME,
                      A_U_BONDS, A_U_CONTACT, A_U_GRAVITY, A_W_DRIVE, A_W_KNIFE,
-                     A_W_LOADS, A_W_STALK, CT_PDAMP, CT_PDRIVE, CT_PKNIFE, CT_PSLIDE,
-                     CT_PSTALK)
+                     A_W_LOADS, A_W_STALK, CT_FZ, CT_PDAMP, CT_PDRIVE, CT_PKNIFE,
+                     CT_PSLIDE)
 from .vec import cross
 
 #: force classes in G[k]: 0 springs and gravity (conservative), 1 blade contact,
@@ -36,7 +36,12 @@ K_SPRING, K_CONTACT, K_LOAD = 0, 1, 2
 N_CLASSES = 3
 
 
-@njit(cache=True)
+#: below this rotation angle per step, cos and sin come from their series (to a^5,
+#: exact to round-off for a < 1e-3)
+SMALL_ROTATION = 1e-3
+
+
+@njit(cache=True, inline="always")
 def rotate_axis(t, w, dt, e):
     """Rotate unit axis t[e] by the angle |w| dt about w (Rodrigues), renormalised."""
     wx, wy, wz = w[e, 0], w[e, 1], w[e, 2]
@@ -46,7 +51,12 @@ def rotate_axis(t, w, dt, e):
     ang = wn * dt
     kx, ky, kz = wx / wn, wy / wn, wz / wn
     tx, ty, tz = t[e, 0], t[e, 1], t[e, 2]
-    ca, sa = math.cos(ang), math.sin(ang)
+    if ang < SMALL_ROTATION:
+        a2 = ang * ang
+        ca = 1.0 - a2 * (0.5 - a2 / 24.0)
+        sa = ang * (1.0 - a2 * (1.0 / 6.0 - a2 / 120.0))
+    else:
+        ca, sa = math.cos(ang), math.sin(ang)
     cx, cy, cz = cross(kx, ky, kz, tx, ty, tz)
     kd = (kx * tx + ky * ty + kz * tz) * (1.0 - ca)
     nx, ny, nz = tx * ca + cx * sa + kx * kd, ty * ca + cy * sa + ky * kd, \
@@ -84,35 +94,34 @@ def compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b
                                       G, table)
 
 
-@njit(cache=True)
-def _class_power(G, k, v, w):
-    p = 0.0
-    for e in range(v.shape[0]):
-        p += G[k, e, 0] * v[e, 0] + G[k, e, 1] * v[e, 1] + G[k, e, 2] * v[e, 2] \
-            + G[k, e, 3] * w[e, 0] + G[k, e, 4] * w[e, 1] + G[k, e, 5] * w[e, 2]
-    return p
-
-
-@njit(cache=True)
-def _kick(G, mass, inertia, t, v, w, h):
-    for e in range(v.shape[0]):
-        fx = G[0, e, 0] + G[1, e, 0] + G[2, e, 0]
-        fy = G[0, e, 1] + G[1, e, 1] + G[2, e, 1]
-        fz = G[0, e, 2] + G[1, e, 2] + G[2, e, 2]
-        qx = G[0, e, 3] + G[1, e, 3] + G[2, e, 3]
-        qy = G[0, e, 4] + G[1, e, 4] + G[2, e, 4]
-        qz = G[0, e, 5] + G[1, e, 5] + G[2, e, 5]
-        # only the torque perpendicular to the axis turns a thin rod
-        qt = qx * t[e, 0] + qy * t[e, 1] + qz * t[e, 2]
-        qx, qy, qz = qx - qt * t[e, 0], qy - qt * t[e, 1], qz - qt * t[e, 2]
-        a = h / mass[e]
-        b = h / inertia[e]
-        v[e, 0] += a * fx
-        v[e, 1] += a * fy
-        v[e, 2] += a * fz
-        w[e, 0] += b * qx
-        w[e, 1] += b * qy
-        w[e, 2] += b * qz
+@njit(cache=True, inline="always")
+def _kick_element(G, mass, inertia, t, v, w, h, e):
+    """Half kick of element e; returns the powers of the contact and load forces with
+    the velocities after the kick."""
+    fx = G[0, e, 0] + G[1, e, 0] + G[2, e, 0]
+    fy = G[0, e, 1] + G[1, e, 1] + G[2, e, 1]
+    fz = G[0, e, 2] + G[1, e, 2] + G[2, e, 2]
+    qx = G[0, e, 3] + G[1, e, 3] + G[2, e, 3]
+    qy = G[0, e, 4] + G[1, e, 4] + G[2, e, 4]
+    qz = G[0, e, 5] + G[1, e, 5] + G[2, e, 5]
+    # only the torque perpendicular to the axis turns a thin rod
+    qt = qx * t[e, 0] + qy * t[e, 1] + qz * t[e, 2]
+    qx, qy, qz = qx - qt * t[e, 0], qy - qt * t[e, 1], qz - qt * t[e, 2]
+    a = h / mass[e]
+    b = h / inertia[e]
+    v[e, 0] += a * fx
+    v[e, 1] += a * fy
+    v[e, 2] += a * fz
+    w[e, 0] += b * qx
+    w[e, 1] += b * qy
+    w[e, 2] += b * qz
+    pc = G[K_CONTACT, e, 0] * v[e, 0] + G[K_CONTACT, e, 1] * v[e, 1] \
+        + G[K_CONTACT, e, 2] * v[e, 2] + G[K_CONTACT, e, 3] * w[e, 0] \
+        + G[K_CONTACT, e, 4] * w[e, 1] + G[K_CONTACT, e, 5] * w[e, 2]
+    pl = G[K_LOAD, e, 0] * v[e, 0] + G[K_LOAD, e, 1] * v[e, 1] \
+        + G[K_LOAD, e, 2] * v[e, 2] + G[K_LOAD, e, 3] * w[e, 0] \
+        + G[K_LOAD, e, 4] * w[e, 1] + G[K_LOAD, e, 5] * w[e, 2]
+    return pc, pl
 
 
 @njit(cache=True)
@@ -133,21 +142,16 @@ def step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_poi
     G, table and acc must hold the forces of the current state on entry; ``scratch``
     is a work array of shape (E, 2)."""
     h = 0.5 * dt
-    ke0 = acc[A_KINETIC]
-    damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping, h, scratch)
-    acc[A_D_DAMPERS] += ke0 - kinetic_energy(mass, inertia, v, w)
-    _kick(G, mass, inertia, t, v, w, h)
-    # powers of the old forces with the half-step velocities
-    p_load = _class_power(G, K_LOAD, v, w)
-    p_stalk = _class_power(G, K_CONTACT, v, w)
-    nb = table.shape[0]
-    p_knife = p_drive = p_cdamp = p_cslide = 0.0
-    for b in range(nb):
-        p_knife += table[b, CT_PKNIFE]
-        p_drive += table[b, CT_PDRIVE]
-        p_cdamp += table[b, CT_PDAMP]
-        p_cslide += table[b, CT_PSLIDE]
-    for e in range(c.shape[0]):
+    n = c.shape[0]
+    if damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping, h, scratch):
+        ke = kinetic_energy(mass, inertia, v, w)
+        acc[A_D_DAMPERS] += acc[A_KINETIC] - ke
+    # kick, powers of the old forces with the half-step velocities, drift
+    p_stalk = p_load = 0.0
+    for e in range(n):
+        pc, pl = _kick_element(G, mass, inertia, t, v, w, h, e)
+        p_stalk += pc
+        p_load += pl
         c[e, 0] += dt * v[e, 0]
         c[e, 1] += dt * v[e, 1]
         c[e, 2] += dt * v[e, 2]
@@ -156,33 +160,51 @@ def step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_poi
         w[e, 0] -= wt * t[e, 0]
         w[e, 1] -= wt * t[e, 1]
         w[e, 2] -= wt * t[e, 2]
-    acc[A_TIME] += dt
-    compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
-                   base_point, base_tangent, gravity, global_damping, load_elem,
-                   load_force, rotor, contact, G, U_joint, table, acc)
-    apply_cuts(contact, table, intact, U_joint, acc, cuts)
-    p_load += _class_power(G, K_LOAD, v, w)
-    p_stalk += _class_power(G, K_CONTACT, v, w)
+    nb = table.shape[0]
+    p_knife = p_drive = p_cdamp = p_cslide = 0.0
     for b in range(nb):
         p_knife += table[b, CT_PKNIFE]
         p_drive += table[b, CT_PDRIVE]
         p_cdamp += table[b, CT_PDAMP]
         p_cslide += table[b, CT_PSLIDE]
-        f = abs(table[b, 3])
+    acc[A_TIME] += dt
+    compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
+                   base_point, base_tangent, gravity, global_damping, load_elem,
+                   load_force, rotor, contact, G, U_joint, table, acc)
+    apply_cuts(contact, table, intact, U_joint, acc, cuts)
+    for b in range(nb):
+        p_knife += table[b, CT_PKNIFE]
+        p_drive += table[b, CT_PDRIVE]
+        p_cdamp += table[b, CT_PDAMP]
+        p_cslide += table[b, CT_PSLIDE]
+        f = abs(table[b, CT_FZ])
         if f > peak[b]:
             peak[b] = f
+    # kick with the new forces; their powers with the same half-step velocities
+    ke = 0.0
+    for e in range(n):
+        pc = G[K_CONTACT, e, 0] * v[e, 0] + G[K_CONTACT, e, 1] * v[e, 1] \
+            + G[K_CONTACT, e, 2] * v[e, 2] + G[K_CONTACT, e, 3] * w[e, 0] \
+            + G[K_CONTACT, e, 4] * w[e, 1] + G[K_CONTACT, e, 5] * w[e, 2]
+        pl = G[K_LOAD, e, 0] * v[e, 0] + G[K_LOAD, e, 1] * v[e, 1] \
+            + G[K_LOAD, e, 2] * v[e, 2] + G[K_LOAD, e, 3] * w[e, 0] \
+            + G[K_LOAD, e, 4] * w[e, 1] + G[K_LOAD, e, 5] * w[e, 2]
+        p_stalk += pc
+        p_load += pl
+        _kick_element(G, mass, inertia, t, v, w, h, e)
+        ke += 0.5 * mass[e] * (v[e, 0] ** 2 + v[e, 1] ** 2 + v[e, 2] ** 2) \
+            + 0.5 * inertia[e] * (w[e, 0] ** 2 + w[e, 1] ** 2 + w[e, 2] ** 2)
     acc[A_W_LOADS] += h * p_load
     acc[A_W_STALK] += h * p_stalk
     acc[A_W_KNIFE] += h * p_knife
     acc[A_W_DRIVE] += h * p_drive
     acc[A_D_CDAMP] += h * p_cdamp
     acc[A_D_CSLIDE] += h * p_cslide
-    _kick(G, mass, inertia, t, v, w, h)
-    ke2 = kinetic_energy(mass, inertia, v, w)
-    damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping, h, scratch)
-    ke3 = kinetic_energy(mass, inertia, v, w)
-    acc[A_D_DAMPERS] += ke2 - ke3
-    acc[A_KINETIC] = ke3
+    if damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping, h, scratch):
+        ke3 = kinetic_energy(mass, inertia, v, w)
+        acc[A_D_DAMPERS] += ke - ke3
+        ke = ke3
+    acc[A_KINETIC] = ke
     acc[A_STEPS] += 1.0
 
 
