@@ -61,5 +61,6 @@ FRAME_INTERVAL = 1e-3  # s
 GRAVITY = 9.81  # m/s^2
 #: Mass-proportional damping rate (dynamic relaxation for statics); 0 = none.
 GLOBAL_DAMPING = 0.0  # 1/s
-#: Relative tolerance of the energy balance check in the default scene.
-ENERGY_BALANCE_TOLERANCE = 0.02
+#: A run stops as unstable when its energy exceeds the work put in by more than this
+#: fraction of its energy scale (the default scene closes to about 1e-3).
+ENERGY_RISE_TOLERANCE = 0.05

@@ -112,16 +112,9 @@ class Result:
 
     def energy_balance(self) -> tuple[np.ndarray, float]:
         """(error series in J, max |error| / energy scale) of the stalk's balance."""
-        a = self.acc
-        d = lambda k: a[:, k] - a[0, k]  # noqa: E731
-        lhs = d(L.A_W_STALK) + d(L.A_W_LOADS)
-        rhs = d(L.A_KINETIC) + d(L.A_U_BONDS) + d(L.A_U_GRAVITY) + d(L.A_D_DAMPERS) \
-            + d(L.A_E_RELEASED)
-        err = lhs - rhs
-        scale = np.max(np.abs(d(L.A_W_STALK)) + np.abs(d(L.A_W_LOADS)) + a[:, L.A_KINETIC]
-                       + a[:, L.A_U_BONDS] + np.abs(d(L.A_U_GRAVITY))
-                       + d(L.A_D_DAMPERS) + d(L.A_E_RELEASED))
-        return err, float(np.max(np.abs(err)) / scale) if scale > 0 else 0.0
+        err, scale = balance_terms(self.acc[0], self.acc)
+        top = float(np.max(scale))
+        return err, float(np.max(np.abs(err)) / top) if top > 0 else 0.0
 
     # ------------------------------------------------------------------ pieces
     def pieces(self) -> list[Piece]:
@@ -186,6 +179,20 @@ class Result:
                  + f", mean power {s['mean_power_W']:.3f} W",
                  f"  energy balance error {s['energy_balance_rel_error']:.2e} (relative)"]
         return "\n".join(lines)
+
+
+def balance_terms(acc0: np.ndarray, acc: np.ndarray):
+    """Energy-balance error (work in minus energy present, J; negative when energy is
+    created) and the energy scale it is measured against, for accumulator rows acc
+    (one row or many) against the starting row acc0."""
+    d = lambda k: acc[..., k] - acc0[k]  # noqa: E731
+    lhs = d(L.A_W_STALK) + d(L.A_W_LOADS)
+    rhs = d(L.A_KINETIC) + d(L.A_U_BONDS) + d(L.A_U_GRAVITY) + d(L.A_D_DAMPERS) \
+        + d(L.A_E_RELEASED)
+    scale = np.abs(d(L.A_W_STALK)) + np.abs(d(L.A_W_LOADS)) + acc[..., L.A_KINETIC] \
+        + acc[..., L.A_U_BONDS] + np.abs(d(L.A_U_GRAVITY)) + d(L.A_D_DAMPERS) \
+        + d(L.A_E_RELEASED) + acc0[L.A_KINETIC] + acc0[L.A_U_BONDS]
+    return lhs - rhs, scale
 
 
 #: recorded energy/work series by name -> accumulator slot

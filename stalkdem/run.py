@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import time as _time
+import warnings
 
 import numpy as np
 from tqdm import tqdm
@@ -16,8 +17,8 @@ from tqdm import tqdm
 from . import layout as L
 from .integrator import advance
 from .model import Model, State, build_model, initial_state
-from .result import Frames, Result
-from .scene import Scene
+from .result import Frames, Result, balance_terms
+from .scene import Scene, SceneError
 from .timestep import choose_dt, stability_bound
 
 #: seconds before the progress bar appears
@@ -34,15 +35,25 @@ class InstabilityError(RuntimeError):
         self.result = result
 
 
-def _instability_message(model: Model, state: State, dt: float, safety: float) -> str:
+def _instability_message(model: Model, state: State, dt: float, safety: float,
+                         what: str) -> str:
+    """When, where and why: the element that is non-finite, or else the element with
+    the most kinetic energy, and the step against the stability bound."""
     bad = ~(np.isfinite(state.c).all(1) & np.isfinite(state.v).all(1)
             & np.isfinite(state.w).all(1))
-    e = int(np.flatnonzero(bad)[0]) if bad.any() else -1
+    if bad.any():
+        e = int(np.flatnonzero(bad)[0])
+    else:
+        ke = model.mass * (state.v ** 2).sum(1) + model.inertia * (state.w ** 2).sum(1)
+        e = int(np.argmax(ke))
     bound = stability_bound(model)
-    return (f"the state became non-finite at t = {state.time:.6g} s, first at element "
-            f"{e}; likely cause: the step dt = {dt:.3g} s against the stability bound "
-            f"{bound.dt_max:.3g} s (limited by the {bound.limited_by}); a stable step is "
-            f"dt <= {safety * bound.dt_max:.3g} s")
+    cause = (f"the step dt = {dt:.3g} s exceeds the stability bound {bound.dt_max:.3g} s"
+             if dt > bound.dt_max else
+             f"the step dt = {dt:.3g} s is within the linear stability bound "
+             f"{bound.dt_max:.3g} s, so a large deformation or a violent contact there")
+    return (f"{what} at t = {state.time:.6g} s, at element {e} (joint {e} below it); "
+            f"likely cause: {cause} (limited by the {bound.limited_by}); a stable step "
+            f"is dt <= {safety * bound.dt_max:.3g} s")
 
 
 def simulate(scene: Scene, progress: bool | None = None, state: State | None = None,
@@ -59,6 +70,17 @@ def simulate(scene: Scene, progress: bool | None = None, state: State | None = N
     model = model or build_model(scene)
     state = initial_state(scene, model) if state is None else state.copy()
     dt = choose_dt(model, sim.dt, sim.step_safety)
+    if sim.dt != "auto":
+        bound = stability_bound(model).dt_max
+        if dt > bound and not sim.allow_unstable:
+            raise SceneError("simulation.dt", sim.dt,
+                             f"at most the stability bound {bound:.4g} s of this model "
+                             f"('auto' takes {sim.step_safety} of it), or set "
+                             "simulation.allow_unstable = true to run it anyway")
+        if dt > bound:
+            warnings.warn(f"simulation.dt = {dt:.4g} s exceeds the stability bound "
+                          f"{bound:.4g} s; the run may go unstable", RuntimeWarning,
+                          stacklevel=2)
     nsteps = max(0, int(math.ceil((sim.duration - state.time) / dt - 1e-9)))
     rec_every = max(1, int(round(sim.record_interval / dt)))
     frame_every = max(1, int(round(sim.frame_interval / dt)))
@@ -77,6 +99,7 @@ def simulate(scene: Scene, progress: bool | None = None, state: State | None = N
     for k in ("c", "t", "v", "w", "intact"):
         fr[k][0] = getattr(state, k)
     counters = np.array([0, 1, 1], dtype=np.int64)
+    acc0 = state.acc.copy()
     args = (state.c, state.t, state.v, state.w, model.mass, model.inertia, model.length,
             state.intact, *model.joint_args(), state.G, state.U_joint, state.table,
             state.acc, state.cuts, state.peak, dt)
@@ -100,7 +123,17 @@ def simulate(scene: Scene, progress: bool | None = None, state: State | None = N
             if taken < chunk or not (np.isfinite(state.c).all()
                                      and np.isfinite(state.v).all()):
                 complete = False
-                message = _instability_message(model, state, dt, sim.step_safety)
+                message = _instability_message(model, state, dt, sim.step_safety,
+                                               "the state became non-finite")
+                break
+            err, scale = balance_terms(acc0, state.acc)
+            if -err > sim.energy_tolerance * scale:
+                complete = False
+                message = _instability_message(
+                    model, state, dt, sim.step_safety,
+                    f"the energy rose {-err:.3g} J above the work put in "
+                    f"({-err / scale:.2%} of the energy scale, tolerance "
+                    f"{sim.energy_tolerance:.0%})")
                 break
             chunk = max(1, int(chunk * CHUNK_SECONDS / max(spent, 1e-6)))
     finally:

@@ -71,6 +71,11 @@ class Stalk:
                                            "element length at which the continuum "
                                            "properties equal the source's per-joint "
                                            "constants", lo=0.0, lo_open=True, hi=10.0)
+    joint_model: str = _key("spring", "-",
+                            "'spring': the joints' stretching and shear springs as "
+                            "given; 'rigid': the joints as exact constraints (ball "
+                            "joints, RATTLE), for stiff stalks without tiny steps",
+                            choices=("spring", "rigid"))
     base_joint: str = _key("continuum", "-",
                            "bending spring of the clamp: 'continuum' = EI/(l_0/2) (the "
                            "clamp's half element, converges as 1/N^2), 'per_joint' = "
@@ -150,6 +155,12 @@ class Simulation:
                            lo_open=True, hi=1e4)
     dt: Any = _key("auto", "s", "time step; 'auto' = the stability bound times "
                    "step_safety", lo=0.0, lo_open=True, hi=1.0, kind="auto_or_float")
+    allow_unstable: bool = _key(False, "-", "true: accept a dt above the stability bound "
+                                "(with a warning) instead of refusing it")
+    energy_tolerance: float = _key(defaults.ENERGY_RISE_TOLERANCE, "-",
+                                   "stop the run when the energy exceeds the work put in "
+                                   "by more than this fraction of the energy scale",
+                                   lo=0.0, lo_open=True, hi=1e6)
     step_safety: float = _key(defaults.STEP_SAFETY, "-",
                               "fraction of the stability bound used by dt = 'auto'",
                               lo=0.0, lo_open=True, hi=1.0)
