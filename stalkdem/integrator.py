@@ -23,6 +23,7 @@ from numba import njit
 from .bonds import joint_forces
 from .contact import contact_forces
 from .cut import apply_cuts
+from .constraints import position_stage, project_velocities
 from .damping import damping_substep
 from .layout import (A_D_CDAMP, A_D_CSLIDE, A_D_DAMPERS, A_KINETIC, A_STEPS, A_TIME,
                      A_U_BONDS, A_U_CONTACT, A_U_GRAVITY, A_W_DRIVE, A_W_KNIFE,
@@ -209,21 +210,127 @@ def step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_poi
 
 
 @njit(cache=True)
+def step_rigid(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
+               base_point, base_tangent, gravity, global_damping, load_elem, load_force,
+               rotor, contact, G, U_joint, table, acc, cuts, peak, scratch, cs, dt):
+    """One RATTLE step with the intact joints as exact constraints
+    (:mod:`stalkdem.constraints`); otherwise as :func:`step`. ``cs`` holds the
+    constraint work arrays (Dinv, Lm, tmp, lam, r, x, c1, t1) and, on entry, the
+    factorisation of K at the current axes. Returns False if the constraints could not
+    be met."""
+    Dinv, Lm, tmp, lam, r, x, c1, t1 = cs
+    h = 0.5 * dt
+    n = c.shape[0]
+    # dampers on the constrained chain: the damping sub-step and its projection back
+    # onto the constraints together are the dampers' effect (booked as dissipated)
+    if damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping, h, scratch):
+        project_velocities(v, w, t, mass, inertia, length, intact, Dinv, Lm, tmp, r, x,
+                           False)
+        acc[A_D_DAMPERS] += acc[A_KINETIC] - kinetic_energy(mass, inertia, v, w)
+    for e in range(n):
+        _kick_element(G, mass, inertia, t, v, w, h, e)
+    if position_stage(c, t, v, w, mass, inertia, length, intact, base_point, dt, Dinv,
+                      Lm, tmp, lam, r, x, c1, t1) < 0:
+        return False
+    p_stalk = p_load = 0.0
+    for e in range(n):
+        p_stalk += G[K_CONTACT, e, 0] * v[e, 0] + G[K_CONTACT, e, 1] * v[e, 1] \
+            + G[K_CONTACT, e, 2] * v[e, 2] + G[K_CONTACT, e, 3] * w[e, 0] \
+            + G[K_CONTACT, e, 4] * w[e, 1] + G[K_CONTACT, e, 5] * w[e, 2]
+        p_load += G[K_LOAD, e, 0] * v[e, 0] + G[K_LOAD, e, 1] * v[e, 1] \
+            + G[K_LOAD, e, 2] * v[e, 2] + G[K_LOAD, e, 3] * w[e, 0] \
+            + G[K_LOAD, e, 4] * w[e, 1] + G[K_LOAD, e, 5] * w[e, 2]
+        c[e, 0] += dt * v[e, 0]
+        c[e, 1] += dt * v[e, 1]
+        c[e, 2] += dt * v[e, 2]
+        rotate_axis(t, w, dt, e)
+        wt = w[e, 0] * t[e, 0] + w[e, 1] * t[e, 1] + w[e, 2] * t[e, 2]
+        w[e, 0] -= wt * t[e, 0]
+        w[e, 1] -= wt * t[e, 1]
+        w[e, 2] -= wt * t[e, 2]
+    nb = table.shape[0]
+    p_knife = p_drive = p_cdamp = p_cslide = 0.0
+    for b in range(nb):
+        p_knife += table[b, CT_PKNIFE]
+        p_drive += table[b, CT_PDRIVE]
+        p_cdamp += table[b, CT_PDAMP]
+        p_cslide += table[b, CT_PSLIDE]
+    acc[A_TIME] += dt
+    compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
+                   base_point, base_tangent, gravity, global_damping, load_elem,
+                   load_force, rotor, contact, G, U_joint, table, acc)
+    apply_cuts(contact, table, intact, U_joint, acc, cuts)
+    for b in range(nb):
+        p_knife += table[b, CT_PKNIFE]
+        p_drive += table[b, CT_PDRIVE]
+        p_cdamp += table[b, CT_PDAMP]
+        p_cslide += table[b, CT_PSLIDE]
+        f = abs(table[b, CT_FZ])
+        if f > peak[b]:
+            peak[b] = f
+    for e in range(n):
+        pc, pl = _kick_element(G, mass, inertia, t, v, w, 0.0, e)
+        p_stalk += pc
+        p_load += pl
+        _kick_element(G, mass, inertia, t, v, w, h, e)
+    acc[A_W_LOADS] += h * p_load
+    acc[A_W_STALK] += h * p_stalk
+    acc[A_W_KNIFE] += h * p_knife
+    acc[A_W_DRIVE] += h * p_drive
+    acc[A_D_CDAMP] += h * p_cdamp
+    acc[A_D_CSLIDE] += h * p_cslide
+    # RATTLE's velocity stage, with K refactored at the new axes (kept for the next
+    # step's position stage)
+    project_velocities(v, w, t, mass, inertia, length, intact, Dinv, Lm, tmp, r, x,
+                       True)
+    ke = kinetic_energy(mass, inertia, v, w)
+    if damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping, h, scratch):
+        project_velocities(v, w, t, mass, inertia, length, intact, Dinv, Lm, tmp, r, x,
+                           False)
+        ke3 = kinetic_energy(mass, inertia, v, w)
+        acc[A_D_DAMPERS] += ke - ke3
+        ke = ke3
+    acc[A_KINETIC] = ke
+    acc[A_STEPS] += 1.0
+    return True
+
+
+@njit(cache=True)
 def advance(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_point,
             base_tangent, gravity, global_damping, load_elem, load_force, rotor,
-            contact, G, U_joint, table, acc, cuts, peak, dt, nsteps, rec_every,
+            contact, G, U_joint, table, acc, cuts, peak, rigid, dt, nsteps, rec_every,
             frame_every, rec_time, rec_contact, rec_acc, rec_tip, fr_time, fr_c, fr_t,
             fr_v, fr_w, fr_intact, counters):
     """Take nsteps steps, recording the time series every ``rec_every`` steps and the
     full state every ``frame_every`` steps (counted from the start of the run) into the
     preallocated buffers; ``counters`` = [steps since the start, records written,
-    frames written]. Stops early (returning the steps taken) at a non-finite state."""
-    last = c.shape[0] - 1
-    scratch = np.empty((c.shape[0], 2))
+    frames written]. With ``rigid`` the intact joints are exact constraints
+    (:func:`step_rigid`). Stops early (returning the steps taken) at a non-finite state
+    or, for rigid joints, constraints that cannot be met (returning -(steps taken) - 1).
+    """
+    n = c.shape[0]
+    last = n - 1
+    scratch = np.empty((n, 2))
+    cs = (np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty((3, 3, 3)),
+          np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)),
+          np.empty((n, 3)))
+    cs[3][:] = 0.0
+    if rigid:
+        project_velocities(v, w, t, mass, inertia, length, intact, cs[0], cs[1], cs[2],
+                           cs[4], cs[5], True)
+        acc[A_KINETIC] = kinetic_energy(mass, inertia, v, w)
     for i in range(nsteps):
-        step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_point,
-             base_tangent, gravity, global_damping, load_elem, load_force, rotor,
-             contact, G, U_joint, table, acc, cuts, peak, scratch, dt)
+        if rigid:
+            if not step_rigid(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b,
+                              c_b, base_point, base_tangent, gravity, global_damping,
+                              load_elem, load_force, rotor, contact, G, U_joint, table,
+                              acc, cuts, peak, scratch, cs, dt):
+                return -(i + 1)
+        else:
+            step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
+                 base_point, base_tangent, gravity, global_damping, load_elem,
+                 load_force, rotor, contact, G, U_joint, table, acc, cuts, peak,
+                 scratch, dt)
         if not math.isfinite(acc[A_KINETIC]):
             return i + 1
         counters[0] += 1

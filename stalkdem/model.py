@@ -16,7 +16,8 @@ grows (l_e element length, l_j = (l_{j-1} + l_j)/2 the joint's share of the stal
   bending spring  k_b = EI / l_j, bending damper c_b = C / l_j (C per unit curvature rate);
   the clamp (joint 0): l_0 = l_e/2 ('continuum', error 1/(2 N^2) in the tip deflection)
   or l_0 = reference_element_length ('per_joint', the source's joint constant);
-  stretching and shear springs k_n = EA / l_j, k_s = GA / l_j.
+  stretching and shear springs k_n = EA / l_j, k_s = GA / l_j (none with
+  joint_model = 'rigid': the joints are then exact constraints).
 At l_e = reference_element_length an interior joint has exactly the source's constants.
 """
 from __future__ import annotations
@@ -56,6 +57,7 @@ class Model:
     load_force: np.ndarray    # (n, 3) N
     rotor: np.ndarray         # (layout.ROTOR_SIZE,)
     contact: np.ndarray       # (layout.CONTACT_SIZE,)
+    rigid_joints: bool = False  # intact joints as exact constraints (constraints.py)
 
     @property
     def elements(self) -> int:
@@ -126,6 +128,9 @@ def build_model(scene: Scene, lengths: np.ndarray | None = None) -> Model:
         # the source's clamp joint: the same translational spring as any joint
         k_n[0] = st.stretch_rigidity / st.reference_element_length
         k_s[0] = st.shear_rigidity / st.reference_element_length
+    rigid = st.joint_model == "rigid"
+    if rigid:  # the constraint replaces the stretching and shear springs
+        k_n, k_s = np.zeros(n), np.zeros(n)
     rotor = np.zeros(L.ROTOR_SIZE)
     if ro.enabled:
         sign = -1.0 if ro.rotation == "bottom_forward" else 1.0
@@ -155,7 +160,7 @@ def build_model(scene: Scene, lengths: np.ndarray | None = None) -> Model:
                  global_damping=float(sim.global_damping),
                  load_elem=np.array([p.node - 1 for p in loads], dtype=np.int64),
                  load_force=np.array([p.force for p in loads], float).reshape(-1, 3),
-                 rotor=rotor, contact=contact)
+                 rotor=rotor, contact=contact, rigid_joints=rigid)
 
 
 def initial_state(scene: Scene, model: Model) -> State:

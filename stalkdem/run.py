@@ -102,7 +102,7 @@ def simulate(scene: Scene, progress: bool | None = None, state: State | None = N
     acc0 = state.acc.copy()
     args = (state.c, state.t, state.v, state.w, model.mass, model.inertia, model.length,
             state.intact, *model.joint_args(), state.G, state.U_joint, state.table,
-            state.acc, state.cuts, state.peak, dt)
+            state.acc, state.cuts, state.peak, model.rigid_joints, dt)
     bufs = (rec_every, frame_every, rec["time"], rec["contact"], rec["acc"], rec["tip"],
             fr["time"], fr["c"], fr["t"], fr["v"], fr["w"], fr["intact"], counters)
     tc = _time.perf_counter()
@@ -118,6 +118,13 @@ def simulate(scene: Scene, progress: bool | None = None, state: State | None = N
             t0 = _time.perf_counter()
             taken = advance(*args, chunk, *bufs)
             spent = _time.perf_counter() - t0
+            if taken < 0:
+                done += -taken
+                complete = False
+                message = _instability_message(
+                    model, state, dt, sim.step_safety,
+                    "the rigid joints could not be held (RATTLE did not converge)")
+                break
             done += taken
             bar.update(taken)
             if taken < chunk or not (np.isfinite(state.c).all()

@@ -62,3 +62,45 @@ def test_natural_frequencies_converge_to_the_cantilever(mode):
         errs.append(abs(f / f_exact - 1))
     assert errs[-1] < (0.01 if mode == 0 else 0.02)
     assert errs[0] > errs[1] > errs[2]
+
+
+# --- rigid joints (exact constraints, RATTLE) -------------------------------------
+def chain_frequency(n, mode):
+    from stalkdem.analytic import chain_linearised_frequencies
+    lengths = np.full(n, LEN / n)
+    k = EI / lengths
+    k[0] = 2 * EI / lengths[0]          # the 'continuum' clamp
+    return chain_linearised_frequencies(lengths, MU, k, 2)[mode]
+
+
+@pytest.mark.parametrize("n", [5, 10, 20])
+def test_rigid_joints_static_tip_is_the_chain_exactly(n):
+    """With the joints as constraints there is no joint compliance at all: the tip
+    deflection is the rigid chain's PL^3/(3EI) (1 + 1/(2N^2)) to 1e-5."""
+    scene = bending_scene(n, duration=0.4)
+    scene.stalk.joint_model = "rigid"
+    scene.simulation.global_damping = 2 * (BETA_L[0] ** 2 / LEN ** 2 * np.sqrt(EI / MU))
+    scene.point_loads = [PointLoad(n, (0.0, 0.0, 1e-4))]
+    r = stalkdem.simulate(scene, progress=False)
+    exact = 1e-4 * LEN ** 3 / (3 * EI)
+    assert r.tip[-1, 2] / exact - 1 == pytest.approx(1 / (2 * n ** 2), abs=1e-5)
+    assert r.energy_balance()[1] < 1e-3
+
+
+@pytest.mark.parametrize("n", [5, 10, 20])
+def test_rigid_joints_frequencies_are_the_linearised_chain(n):
+    """The N-link chain's exact linearised eigenfrequencies (mass and stiffness
+    matrices): the simulated f1 and f2 within 0.15 % at the automatic step, which is
+    at the bending limit (25x the spring model's at 10 elements)."""
+    for mode in (0, 1):
+        beta = BETA_L[mode] / LEN
+        f_exact = beta ** 2 / (2 * np.pi) * np.sqrt(EI / MU)
+        scene = bending_scene(n, duration=8 / f_exact, bending_damping=0.0)
+        scene.stalk.joint_model = "rigid"
+        y = np.linspace(0, LEN, n + 1)
+        disp = np.zeros((n + 1, 3))
+        disp[:, 2] = 1e-4 * cantilever_mode(y, beta) / cantilever_mode(LEN, beta)
+        scene.initial_displacement = disp
+        r = stalkdem.simulate(scene, progress=False)
+        f = zero_crossing_frequency(r.time, r.tip[:, 2])
+        assert f / chain_frequency(n, mode) - 1 == pytest.approx(0.0, abs=1.5e-3)
