@@ -99,15 +99,34 @@ def contact_forces(rotor, contact, time, c, t, v, w, length, G, table):
     springs (J)."""
     energy = 0.0
     nb = int(rotor[R_BLADES])
+    if nb == 0:
+        return energy
     cs, kd = contact[C_SPRING], contact[C_DAMPER]
     om = rotor[R_OMEGA]
+    # bounding box of the stalk: a blade whose edge is outside it (widened by the
+    # contact tolerances) cannot touch any element, and its element loop is skipped
+    ylo = zlo = xlo = math.inf
+    yhi = zhi = xhi = -math.inf
+    for e in range(c.shape[0]):
+        for sgn in (-0.5, 0.5):
+            px = c[e, 0] + sgn * length[e] * t[e, 0]
+            py = c[e, 1] + sgn * length[e] * t[e, 1]
+            pz = c[e, 2] + sgn * length[e] * t[e, 2]
+            xlo, xhi = min(xlo, px), max(xhi, px)
+            ylo, yhi = min(ylo, py), max(yhi, py)
+            zlo, zhi = min(zlo, pz), max(zhi, pz)
+    xtol, maxpen = contact[C_XTOL], contact[C_MAXPEN]
     for b in range(nb):
         row = table[b]
         row[:] = 0.0
         row[CT_ELEMENT] = -1.0
         hx, hy, hz, tx, ty, tz = blade_edge(rotor, b, time)
+        if max(hy, ty) < ylo or min(hy, ty) > yhi or max(hz, tz) <= zlo \
+                or min(hz, tz) > zhi + maxpen or max(hx, tx) < xlo - xtol \
+                or min(hx, tx) > xhi + xtol:
+            continue
         e, s, dz, mx, my, mz = blade_contact_point(hx, hy, hz, tx, ty, tz, c, t, length,
-                                                   contact[C_XTOL], contact[C_MAXPEN])
+                                                   xtol, maxpen)
         if e < 0:
             continue
         lh = 0.5 * length[e]

@@ -1,0 +1,496 @@
+"""Speed against error: stalkdem, YADE and PyElastica on the same problems, same run.
+
+    python benchmarks/speed_vs_error.py            # the full map (about 15 min here)
+    python benchmarks/speed_vs_error.py --quick    # a small version (the tests run it)
+
+Problems (L = 0.3 m, EI = 1.7991e-3 N*m^2, mu = 1.4e-3 kg/m, clamped, no gravity):
+  1a static tip load 0.01 N against the elastica (large deflection, exact);
+  1b static tip load 1e-4 N against P L^3 / (3 EI);
+  2  free vibration: f1 and f2 against the analytic cantilever (error: the larger);
+  3  the default cut scene: peak contact force, energy per cut and mean segment length
+     against the finest setting of the same model (its convergence shown by the two
+     finest agreeing), and the model error against the source's per-joint model (seed).
+stalkdem is swept over elements (5 -> 320, doubling), joint models ('spring', the
+source's joints; 'rigid', exact constraints) and steps (auto and fractions of it); the
+peers over the same element counts at their own largest stable step. Every setting's
+wall time is the median of repeats of the stepping alone, per simulated second (compile
+and start-up reported apart). Settings whose estimated wall time exceeds the budget are
+listed as skipped, not run. Writes benchmarks/results/speed_vs_error.md and .png.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import math
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))
+
+import stalkdem  # noqa: E402
+from stalkdem import PointLoad, Scene  # noqa: E402
+from stalkdem.analytic import (cantilever_frequencies, cantilever_tip_deflection_linear,  # noqa: E402
+                               elastica_tip_load)
+
+LENGTH, EI, MU = 0.3, Scene().stalk.bending_stiffness, Scene().stalk.mass_per_length
+LOADS = {"1a": 0.01, "1b": 1e-4}
+#: simulated time of the dynamic relaxation to the static shape (mode 1 critically damped)
+RELAX_TIME = 0.3
+#: periods of f1 (mode-1 run) and of f2 (mode-2 run) in the vibration problem
+PERIODS = 6
+#: initial tip amplitude of the vibration runs (small: linear)
+VIB_AMPLITUDE = 1e-4
+BETA_L = (1.8751040687, 4.6940911330)
+
+
+def bending_scene(n, joint_model, dt_factor, duration):
+    s = Scene()
+    s.rotor.enabled = False
+    s.simulation.gravity = 0.0
+    s.simulation.duration = duration
+    s.simulation.record_interval = duration / 4000
+    s.simulation.frame_interval = duration
+    s.stalk.elements = n
+    s.stalk.joint_model = joint_model
+    if dt_factor != 1.0:
+        model = stalkdem.build_model(s)
+        s.simulation.dt = dt_factor * s.simulation.step_safety * \
+            stalkdem.stability_bound(model).dt_max
+    return s
+
+
+def cantilever_mode(y, beta):
+    bl = beta * LENGTH
+    s = (np.cosh(bl) + np.cos(bl)) / (np.sinh(bl) + np.sin(bl))
+    return np.cosh(beta * y) - np.cos(beta * y) - s * (np.sinh(beta * y) - np.sin(beta * y))
+
+
+def zero_crossing_frequency(t, x):
+    up = np.flatnonzero((x[:-1] < 0) & (x[1:] >= 0))
+    tc = t[up] - x[up] * (t[up + 1] - t[up]) / (x[up + 1] - x[up])
+    return (len(tc) - 1) / (tc[-1] - tc[0])
+
+
+def estimated_wall(scene, per_element_step=1.5e-7, per_step=1.5e-6):
+    """A rough cost estimate (s) from the step count, to skip settings over budget."""
+    model = stalkdem.build_model(scene)
+    dt = scene.simulation.dt if scene.simulation.dt != "auto" else \
+        scene.simulation.step_safety * stalkdem.stability_bound(model).dt_max
+    steps = scene.simulation.duration / dt
+    return steps * (per_step + per_element_step * model.elements * (
+        3 if model.rigid_joints else 1))
+
+
+def timed(scene, repeats):
+    """Run repeats times; (last result, median stepping wall time, compile time)."""
+    walls, r = [], None
+    for _ in range(repeats):
+        r = stalkdem.simulate(scene, progress=False)
+        walls.append(r.wall_time)
+    return r, statistics.median(walls), r.compile_time
+
+
+def stalkdem_static(n, joint_model, dt_factor, problem, repeats):
+    P = LOADS[problem]
+    s = bending_scene(n, joint_model, dt_factor, RELAX_TIME)
+    s.simulation.global_damping = 2 * BETA_L[0] ** 2 / LENGTH ** 2 * math.sqrt(EI / MU)
+    s.point_loads = [PointLoad(n, (0.0, 0.0, P))]
+    est = estimated_wall(s)
+    if est > BUDGET:
+        return {"skipped": f"estimated {est:.0f} s > budget {BUDGET:.0f} s"}
+    r, wall, comp = timed(s, repeats)
+    ref = elastica_tip_load(P, LENGTH, EI)[0] if problem == "1a" else \
+        cantilever_tip_deflection_linear(P, LENGTH, EI)
+    tip = float(r.tip[-1, 2])
+    return {"dt": r.dt, "wall_per_sim_s": wall / RELAX_TIME, "compile_s": comp,
+            "value": tip, "error": abs(tip / ref - 1)}
+
+
+def stalkdem_vibration(n, joint_model, dt_factor, repeats):
+    f_ref = cantilever_frequencies(LENGTH, EI, MU, 2)
+    out, wall_total, sim_total = {}, 0.0, 0.0
+    for mode in (0, 1):
+        beta = BETA_L[mode] / LENGTH
+        duration = PERIODS / f_ref[mode]
+        s = bending_scene(n, joint_model, dt_factor, duration)
+        s.stalk.bending_damping = 0.0
+        y = np.linspace(0.0, LENGTH, n + 1)
+        disp = np.zeros((n + 1, 3))
+        disp[:, 2] = VIB_AMPLITUDE * cantilever_mode(y, beta) / cantilever_mode(LENGTH, beta)
+        s.initial_displacement = disp
+        est = estimated_wall(s)
+        if est > BUDGET:
+            return {"skipped": f"estimated {est:.0f} s > budget {BUDGET:.0f} s"}
+        r, wall, comp = timed(s, repeats)
+        f = zero_crossing_frequency(r.time, r.tip[:, 2])
+        out[f"f{mode + 1}"] = f
+        out[f"error_f{mode + 1}"] = abs(f / f_ref[mode] - 1)
+        wall_total += wall
+        sim_total += duration
+        out["dt"] = r.dt
+        out["compile_s"] = comp
+    out["wall_per_sim_s"] = wall_total / sim_total
+    out["error"] = max(out["error_f1"], out["error_f2"])
+    return out
+
+
+def cut_scene(n, joint_model, dt_factor, seed=False):
+    s = stalkdem.presets.seed() if seed else Scene()
+    if not seed:
+        s.stalk.elements = n
+    s.stalk.joint_model = joint_model
+    if dt_factor != 1.0:
+        s.simulation.dt = dt_factor * s.simulation.step_safety * \
+            stalkdem.stability_bound(stalkdem.build_model(s)).dt_max
+    return s
+
+
+def cut_numbers(r):
+    s = r.summary()
+    segs = [g["length_m"] for g in s["segments"]]
+    return {"peak_N": s["peak_contact_force_N"], "energy_per_cut_J": s["energy_per_cut_J"],
+            "mean_segment_m": float(np.mean(segs)) if segs else float("nan"),
+            "cuts": s["cuts"], "balance": s["energy_balance_rel_error"]}
+
+
+def stalkdem_cut(n, joint_model, dt_factor, repeats):
+    s = cut_scene(n, joint_model, dt_factor)
+    est = estimated_wall(s, per_element_step=4e-7)
+    if est > BUDGET:
+        return {"skipped": f"estimated {est:.0f} s > budget {BUDGET:.0f} s"}
+    r, wall, comp = timed(s, repeats)
+    out = cut_numbers(r)
+    out.update(dt=r.dt, wall_per_sim_s=wall / s.simulation.duration, compile_s=comp)
+    return out
+
+
+def cut_errors(row, ref):
+    errs = {k: abs(row[k] / ref[k] - 1) for k in ("peak_N", "energy_per_cut_J",
+                                                   "mean_segment_m")}
+    return errs, max(errs.values())
+
+
+# ------------------------------------------------------------------ peers
+def run_peers(elements, quick):
+    try:
+        import peers
+    except Exception as exc:  # pragma: no cover - reported in the table
+        return {}, {"error": f"peers unavailable: {exc}"}
+    rows, versions = {}, {}
+    try:
+        versions = peers.versions()
+    except Exception as exc:
+        versions = {"error": str(exc)}
+    for code, fn in (("YADE", peers.run_yade), ("PyElastica", peers.run_pyelastica)):
+        for problem in ("1a", "1b", "2"):
+            name = {"1a": "static", "1b": "static_small", "2": "vibration"}[problem]
+            for n in elements:
+                key = (code, problem, n)
+                try:
+                    res = fn(name, n, repeats=1 if quick or n > 40 else 3)
+                except Exception as exc:
+                    rows[key] = {"skipped": f"{type(exc).__name__}: {str(exc)[:120]}"}
+                    continue
+                errs = res.get("errors", {})
+                err = max(abs(v) for v in errs.values()) if errs else float("nan")
+                rows[key] = {"dt": res.get("dt"), "wall_per_sim_s": res.get("wall_per_sim_s"),
+                             "error": err, "startup_s": res.get("startup_s"),
+                             "errors": errs}
+                print(f"  {code:10s} {problem} N={n:4d} dt={res.get('dt'):.3g} "
+                      f"wall/sim-s={res.get('wall_per_sim_s'):.4g} err={err:.3e}", flush=True)
+                if rows[key]["wall_per_sim_s"] and rows[key]["wall_per_sim_s"] * \
+                        (8 if code == "YADE" else 4) > BUDGET * 4:
+                    break   # the next (finer) setting would be over budget
+    return rows, versions
+
+
+# ------------------------------------------------------------------ analysis
+def pareto(points):
+    """Points (cost, error) on the Pareto front, by increasing cost."""
+    pts = sorted((c, e) for c, e in points if c and e and math.isfinite(e) and e > 0)
+    front, best = [], math.inf
+    for c, e in pts:
+        if e < best:
+            front.append((c, e))
+            best = e
+    return front
+
+
+def cost_at(front, target):
+    """Cheapest cost on a front reaching error <= target (interpolated log-log between
+    the neighbouring front points); None if the front never reaches it."""
+    if not front or front[-1][1] > target:
+        return None
+    prev = None
+    for c, e in front:
+        if e <= target:
+            if prev is None:
+                return c
+            (c0, e0), (c1, e1) = prev, (c, e)
+            f = (math.log(target) - math.log(e0)) / (math.log(e1) - math.log(e0))
+            return math.exp(math.log(c0) + f * (math.log(c1) - math.log(c0)))
+        prev = (c, e)
+    return None
+
+
+def observed_order(rows, key="error"):
+    """log2 of the error ratio between successive element counts."""
+    out = {}
+    ns = sorted(rows)
+    for a, b in zip(ns, ns[1:]):
+        ea, eb = rows[a].get(key), rows[b].get(key)
+        if ea and eb and b == 2 * a:
+            out[b] = math.log2(ea / eb)
+    return out
+
+
+def fmt(x, spec=".3g"):
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else \
+        format(x, spec)
+
+
+def main(argv=None):
+    global BUDGET
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--quick", action="store_true", help="small version (smoke test)")
+    p.add_argument("--out", default=str(HERE / "results"), help="output folder")
+    p.add_argument("--no-peers", action="store_true")
+    p.add_argument("--budget", type=float, default=60.0,
+                   help="skip a setting whose estimated wall time exceeds this (s)")
+    args = p.parse_args(argv)
+    BUDGET = args.budget if not args.quick else 5.0
+    elements = [5, 10] if args.quick else [5, 10, 20, 40, 80, 160, 320]
+    factors = [1.0] if args.quick else [1.0, 0.5, 0.25]
+    models = ["spring", "rigid"]
+    repeats = 1 if args.quick else 3
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.time()
+    ours = {}   # (problem, model, factor) -> {n: row}
+    for problem in ("1a", "1b", "2", "3"):
+        for model in models:
+            for f in factors:
+                rows = {}
+                for n in elements:
+                    if problem in ("1a", "1b"):
+                        row = stalkdem_static(n, model, f, problem, repeats)
+                    elif problem == "2":
+                        row = stalkdem_vibration(n, model, f, repeats)
+                    else:
+                        row = stalkdem_cut(n, model, f, repeats)
+                    rows[n] = row
+                    print(f"stalkdem {problem} {model:6s} dt x{f:<5g} N={n:4d} "
+                          + ("skipped " + row["skipped"] if "skipped" in row else
+                             f"dt={row['dt']:.3g} wall/sim-s={row['wall_per_sim_s']:.4g}"
+                             + (f" err={row['error']:.3e}" if "error" in row else "")),
+                          flush=True)
+                ours[(problem, model, f)] = rows
+    # problem 3: errors against the finest converged setting of the same model
+    ref3, conv3, seed3 = {}, {}, None
+    for model in models:
+        finest = [(n, r) for (pb, m, f), rows in ours.items() if pb == "3" and m == model
+                  and f == min(factors) for n, r in rows.items() if "skipped" not in r]
+        finest.sort()
+        if finest:
+            ref3[model] = finest[-1]
+            if len(finest) > 1:
+                conv3[model] = cut_errors(finest[-2][1], finest[-1][1])[1]
+        for (pb, m, f), rows in ours.items():
+            if pb == "3" and m == model and model in ref3:
+                for n, r in rows.items():
+                    if "skipped" not in r:
+                        r["errors"], r["error"] = cut_errors(r, ref3[model][1])
+    seed_run = stalkdem.simulate(cut_scene(0, "spring", 1.0, seed=True), progress=False)
+    seed3 = cut_numbers(seed_run)
+    peers_rows, versions = ({}, {"peers": "not run"}) if args.no_peers else \
+        run_peers(elements if not args.quick else [5], args.quick)
+    write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, elements,
+                 models, args.quick, time.time() - t_start)
+
+
+def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, elements,
+                 models, quick, elapsed):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    titles = {"1a": "Problem 1a: static tip load 0.01 N vs the elastica",
+              "1b": "Problem 1b: static tip load 1e-4 N vs P L^3/(3 EI)",
+              "2": "Problem 2: free vibration, f1 and f2 vs the analytic cantilever "
+                   "(error = the larger)",
+              "3": "Problem 3: the default cut scene vs the finest setting of the same "
+                   "model (error = the largest of peak force, energy per cut, mean "
+                   "segment length)"}
+    fronts = {}
+    for problem in titles:
+        for model in models:
+            pts = [(r["wall_per_sim_s"], r.get("error")) for (pb, m, f), rows in ours.items()
+                   if pb == problem and m == model for r in rows.values()
+                   if "skipped" not in r]
+            fronts[("stalkdem " + model, problem)] = pareto(pts)
+        for code in ("YADE", "PyElastica"):
+            pts = [(r["wall_per_sim_s"], r["error"]) for (c, pb, n), r in peers_rows.items()
+                   if c == code and pb == problem and "skipped" not in r]
+            if pts:
+                fronts[(code, problem)] = pareto(pts)
+    now = datetime.datetime.now().astimezone()
+    lines = [f"# Speed against error{' (quick)' if quick else ''}", "",
+             f"Written by `benchmarks/speed_vs_error.py{' --quick' if quick else ''}` on "
+             f"{now:%Y-%m-%d %H:%M %Z}, {elapsed / 60:.1f} min. Machine: "
+             f"{platform.machine()}, {os.cpu_count()} cores, {platform.system()} "
+             f"{platform.release()}; Python {platform.python_version()}, stalkdem "
+             f"{stalkdem.__version__}, numpy {np.__version__}; peers: "
+             + ", ".join(f"{k} {v}" for k, v in versions.items()) + ".", "",
+             "Wall time is per simulated second, the median of repeats of the stepping "
+             "alone (stalkdem's numba compilation and YADE's start-up are reported "
+             "apart). Every number below was measured by the run that wrote this file.",
+             ""]
+    # headline
+    lines += ["## Headline", "",
+              "Wall time per simulated second that stalkdem needs for a given error (its "
+              "Pareto front over all settings, interpolated log-log), and how many times "
+              "slower each peer is at the same error (`n/r`: the peer never reaches it "
+              "in the sweep; a ratio below 1 means stalkdem is slower).", "",
+              "| problem | error | stalkdem [s] | setting class | YADE / stalkdem | "
+              "PyElastica / stalkdem |", "|---|---|---|---|---|---|"]
+    headline = {}
+    for problem in titles:
+        for target in (1e-2, 1e-3):
+            best = None
+            for model in models:
+                c = cost_at(fronts[("stalkdem " + model, problem)], target)
+                if c is not None and (best is None or c < best[0]):
+                    best = (c, model)
+            cells = [problem, f"{target:.1%}", fmt(best[0]) if best else "n/r",
+                     best[1] if best else "-"]
+            for code in ("YADE", "PyElastica"):
+                if problem == "3":
+                    cells.append("(not a peer problem)")
+                    continue
+                pc = cost_at(fronts.get((code, problem), []), target)
+                if best is None:
+                    cells.append("-" if pc is None else "peer only")
+                elif pc is None:
+                    cells.append("n/r")
+                else:
+                    cells.append(f"{pc / best[0]:.3g}")
+            headline[(problem, target)] = cells
+            lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    for problem, title in titles.items():
+        lines += [f"## {title}", "",
+                  "| code | joints | dt factor | N | dt [s] | wall / sim s [s] | error | "
+                  "order | YADE / this | PyElastica / this |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
+        for model in models:
+            for f in factors:
+                rows = ours[(problem, model, f)]
+                order = observed_order({n: r for n, r in rows.items() if "skipped" not in r})
+                for n, r in rows.items():
+                    if "skipped" in r:
+                        lines.append(f"| stalkdem | {model} | {f:g} | {n} | - | - | - | - | "
+                                     f"skipped: {r['skipped']} | |")
+                        continue
+                    ratios = []
+                    for code in ("YADE", "PyElastica"):
+                        if problem == "3":
+                            ratios.append("-")
+                            continue
+                        pc = cost_at(fronts.get((code, problem), []), r["error"])
+                        ratios.append("n/r" if pc is None else
+                                      (f"{pc / r['wall_per_sim_s']:.3g}"
+                                       + (" (slower)" if pc < r["wall_per_sim_s"] else "")))
+                    lines.append(f"| stalkdem | {model} | {f:g} | {n} | {fmt(r['dt'])} | "
+                                 f"{fmt(r['wall_per_sim_s'])} | {fmt(r.get('error'))} | "
+                                 f"{fmt(order.get(n), '.2f')} | {ratios[0]} | {ratios[1]} |")
+        for (code, pb, n), r in sorted(peers_rows.items()):
+            if pb != problem:
+                continue
+            if "skipped" in r:
+                lines.append(f"| {code} | - | own | {n} | - | - | - | - | skipped: "
+                             f"{r['skipped']} | |")
+            else:
+                lines.append(f"| {code} | - | own | {n} | {fmt(r['dt'])} | "
+                             f"{fmt(r['wall_per_sim_s'])} | {fmt(r['error'])} | - | | |")
+        lines.append("")
+        if problem == "3":
+            lines.append("Reference (finest setting) and its convergence (relative "
+                         "difference of the two finest element counts at the smallest "
+                         "step): " + "; ".join(
+                             f"{m}: N = {ref3[m][0]}, difference {fmt(conv3.get(m))}"
+                             for m in ref3) + ".")
+            for m in ref3:
+                rr = ref3[m][1]
+                lines.append(f"The converged {m} model: peak {rr['peak_N']:.3f} N, "
+                             f"energy per cut {rr['energy_per_cut_J'] * 1e3:.3f} mJ, mean "
+                             f"segment {rr['mean_segment_m'] * 1e3:.2f} mm, {rr['cuts']} "
+                             "cuts.")
+            if seed3 and "spring" in ref3:
+                e, _ = cut_errors(seed3, ref3["spring"][1])
+                lines.append("Model error no refinement removes: the source's per-joint "
+                             f"model (`seed` preset, 15 elements) gives peak "
+                             f"{seed3['peak_N']:.3f} N, energy per cut "
+                             f"{seed3['energy_per_cut_J'] * 1e3:.3f} mJ, mean segment "
+                             f"{seed3['mean_segment_m'] * 1e3:.2f} mm: "
+                             + ", ".join(f"{k} {v:.2%}" for k, v in e.items())
+                             + " from the converged continuum model.")
+            lines.append("")
+    lines += ["## Convergence", "",
+              "Rigid-element chain with joint springs EI/l (clamp 2EI/l): the static and "
+              "frequency errors fall as 1/N^2 (the `order` column: log2 of the error "
+              "ratio per doubling, 2 expected) until the time-step error O(dt^2) or the "
+              "measurement floor takes over; the cut scene converges at first order "
+              "(segment lengths are whole elements).", ""]
+    (out / "speed_vs_error.md").write_text("\n".join(lines))
+    fig, axes = plt.subplots(2, 2, figsize=(11, 9), constrained_layout=True)
+    colors = {"stalkdem spring": "C0", "stalkdem rigid": "C1", "YADE": "C2",
+              "PyElastica": "C3"}
+    for ax, problem in zip(axes.flat, titles):
+        for (code, pb), front in fronts.items():
+            if pb != problem:
+                continue
+            if code.startswith("stalkdem"):
+                model = code.split()[1]
+                pts = [(r["wall_per_sim_s"], r.get("error")) for (p2, m, f), rows in
+                       ours.items() if p2 == problem and m == model
+                       for r in rows.values() if "skipped" not in r]
+            else:
+                pts = [(r["wall_per_sim_s"], r["error"]) for (c, p2, n), r in
+                       peers_rows.items() if c == code and p2 == problem
+                       and "skipped" not in r]
+            pts = [(c, e) for c, e in pts if c and e and e > 0]
+            if pts:
+                ax.scatter([e for c, e in pts], [c for c, e in pts], s=12, alpha=0.4,
+                           color=colors[code])
+            if front:
+                ax.plot([e for c, e in front], [c for c, e in front], "-o", ms=4,
+                        color=colors[code], label=f"{code} (Pareto front)")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("relative error")
+        ax.set_ylabel("wall time per simulated second [s]")
+        ax.set_title(titles[problem].split(":")[0] + ": " +
+                     titles[problem].split(":")[1].split("(")[0].strip(), fontsize=9)
+        ax.axvline(1e-2, color="0.7", lw=0.6, ls=":")
+        ax.axvline(1e-3, color="0.7", lw=0.6, ls=":")
+        ax.legend(fontsize=7)
+    fig.savefig(out / "speed_vs_error.png", dpi=110)
+    plt.close(fig)
+    (out / "speed_vs_error.json").write_text(json.dumps(
+        {"headline": {f"{k[0]}@{k[1]}": v for k, v in headline.items()}}, indent=1))
+    print(f"written {out / 'speed_vs_error.md'} and .png")
+
+
+BUDGET = 60.0
+
+if __name__ == "__main__":
+    main()
