@@ -104,7 +104,7 @@ def _elastica_elliptic(P, L, EI):
 
         val, _ = integrate.quad(f, phi0, 0.5 * math.pi, epsabs=0.0, epsrel=2e-14, limit=200)
         shortening = root * val
-    return delta, shortening, theta_L
+    return float(delta), float(shortening), float(theta_L)
 
 
 def _elastica_shooting(P, L, EI, tol=1e-12):
@@ -129,7 +129,7 @@ def _elastica_shooting(P, L, EI, tol=1e-12):
         kap_hi, kap_lo = kap_lo, 0.9 * kap_lo
     kappa0 = optimize.brentq(lambda k0: shoot(k0)[1], kap_lo, kap_hi, xtol=1e-15 * kap_hi, rtol=1e-15)
     th, dth, x, yy = shoot(kappa0)
-    return x, L - yy, th
+    return float(x), float(L - yy), float(th)
 
 
 def elastica_tip_load(P, L, EI, method="elliptic"):
@@ -147,7 +147,8 @@ def elastica_tip_load(P, L, EI, method="elliptic"):
     ``method="elliptic"`` (default) uses the closed form with incomplete
     elliptic integrals (scipy.special), with the tip angle found to machine
     precision by brentq; ``method="shooting"`` integrates the ODE with DOP853
-    (tolerance 1e-12) as an independent check.
+    (tolerance 1e-12) as an independent check (agrees to ~1e-14 up to
+    P L^2 / EI = 50; it fails for far larger loads, where the elliptic form holds).
     """
     if P < 0:
         d, s, t = elastica_tip_load(-P, L, EI, method)

@@ -15,9 +15,11 @@ OUTJSON is the result file. Optional ``key=value`` settings:
 * ``record=1.0``     simulated seconds of free vibration recorded (problem 2)
 * ``ratchet=0``      Ig2_GridNode_GridNode_GridNodeGeom6D.avoidGranularRatcheting
 * ``collider=1``     keep an InsertionSortCollider (as a real scene needs)
-* ``damping=0.7``    NewtonIntegrator (local) damping of the static relaxation
-                     (run at dt / sqrt(1 + damping): local damping raises the effective
-                     stiffness up to (1 + damping)-fold and was seen to blow up at dt)
+* ``relax_tol=``     relaxation stop: relative tip change per 0.05 T1 check, four
+                     times in a row (default 1e-8 static, 1e-6 before the release;
+                     the round-off jitter of the tip is ~2e-9 relative)
+* ``drag=2``         relaxation drag in units of omega_1 * node mass (2 = mode 1
+                     critically damped), via LinearDragEngine
 
 Model (stated choices):
 
@@ -32,14 +34,28 @@ Model (stated choices):
   mid point (lever l/2, the same lever YADE uses for the shear force torque),
   so shear + bending springs reproduce the exact Euler-Bernoulli element
   stiffness matrix; with True (YADE's default) the shear kinematics uses the
-  node radius as lever and the chain is much too stiff;
+  node radius as lever while the shear-force torque still uses l/2 (an
+  unsymmetric coupling): at N = 15 that gives tip error +0.43 %, f1 -0.55 %,
+  f2 -3.0 % and a 1.37x larger stable dt, against +0.004 %, -0.21 %, -0.73 %
+  with False;
 * clamp: base node blockedDOFs = 'xyzXYZ'; the tip load is a permanent force
-  (dead load, +z); gravity off.
+  (O.forces.setPermF: dead load, +z); gravity off.
+
+Problem 1: relax to rest under the load (LinearDragEngine, see ``relax``),
+report the tip deflection, then time undamped stepping (drag removed, load
+kept) from rest. Problem 2: relax under a 1e-4 N tip load, remove load and
+drag, record the tip z at >= 2.5 kHz for ``record`` simulated seconds, and
+measure f1, f2 (FFT peak + least-squares fit, common.measure_frequencies);
+the timed segments follow the recording. Wall times per simulated second are
+time-stamped inside the loop by a PyRunner (O.wait() polls at ~40 ms here).
 
 dt: the largest stable step is found by a bisection on short undamped runs
 (3000 steps from small random node velocities; unstable = kinetic energy grows
 1000-fold), then multiplied by ``safety``. YADE's GlobalStiffnessTimeStepper
-estimate (safety coefficient 1) is reported next to it.
+estimate (safety coefficient 1) and PWaveTimeStep() are reported next to it
+(PWaveTimeStep uses the 2 mm node radius, not the spacing, so it is far too
+small for long elements; GSTS misses the shear-rotation coupling and is too
+large for the beam-constant bonds at small N).
 """
 
 import json
@@ -57,7 +73,7 @@ sys.path.insert(0, HERE)
 import common as C  # noqa: E402
 
 from yade import *  # noqa: E402,F401,F403
-from yade import O, Vector3, config, utils  # noqa: E402
+from yade import O, Vector3, config  # noqa: E402
 from yade.gridpfacet import gridConnection, gridNode  # noqa: E402
 
 
@@ -66,7 +82,7 @@ def parse_args(argv):
     if len(argv) < 4:
         raise SystemExit("usage: yade -n -x yade_chain.py PROBLEM N OUTJSON [key=value ...]")
     opts = {"repeats": 3, "segment": 0.3, "safety": C.SAFETY, "dt": None, "record": 1.0,
-            "ratchet": 0, "collider": 1, "damping": 0.7, "relax_tol": None}
+            "ratchet": 0, "collider": 1, "drag": 2.0, "relax_tol": None}
     for kv in argv[4:]:
         k, v = kv.split("=", 1)
         if k not in opts:
@@ -75,11 +91,35 @@ def parse_args(argv):
     return C.canonical_problem(argv[1]), int(argv[2]), argv[3], opts
 
 
-def run_steps(n):
-    """Run n steps and wait. (O.run(n, True) was measured to add ~36 ms of idle
-    waiting per call on this machine; O.run(n) followed by O.wait() does not.)"""
-    O.run(int(n))
-    O.wait()
+_MON = {"fn": None}
+
+
+def _monitor():
+    """Called by a PyRunner inside the simulation loop; pauses when fn() is true."""
+    fn = _MON["fn"]
+    if fn is not None and fn():
+        O.pause()
+
+
+def run_steps(n, every=None, fn=None):
+    """Run n steps (O.run + O.wait), calling fn() every `every` steps from a PyRunner.
+
+    O.wait() polls at ~40 ms on this machine (O.run(n, True) the same), so any
+    timing or sampling is done by the PyRunner inside the loop, never by
+    timing O.run calls; fn() returning True stops the run early (O.pause()).
+    """
+    if fn is not None:
+        pr = PyRunner(iterPeriod=int(every), command="_monitor()")
+        O.engines = O.engines + [pr]
+        pr.iterLast = O.iter
+        _MON["fn"] = fn
+    try:
+        O.run(int(n))
+        O.wait()
+    finally:
+        if fn is not None:
+            O.engines = O.engines[:-1]
+            _MON["fn"] = None
 
 
 # --------------------------------------------------------------------- scene
@@ -160,62 +200,82 @@ def is_stable(N, dt, ratchet, collider, steps=3000, seed=1):
         s.vel = Vector3(*[rnd.uniform(-v, v) for _ in range(3)])
         s.angVel = Vector3(*[rnd.uniform(-v, v) / C.RADIUS for _ in range(3)])
     e0 = ch.kinetic()
-    chunk = 500
-    for _ in range(steps // chunk):
-        run_steps(chunk)
+    flag = {"unstable": False}
+
+    def check():
         e = ch.kinetic()
         if not math.isfinite(e) or e > 1e3 * e0:
-            return False
-    return True
+            flag["unstable"] = True
+            return True
+        return False
+
+    run_steps(steps, 100, check)
+    return not (flag["unstable"] or check())
 
 
-def relax(ch, P, damping, tol, max_sim):
-    """Dynamic relaxation with NewtonIntegrator local damping under the tip load P."""
+def relax(ch, P, drag, tol, max_sim):
+    """Dynamic relaxation under the tip load P with viscous drag on the nodes.
+
+    A LinearDragEngine (before NewtonIntegrator) applies F = -b v to the free
+    nodes with b = drag * omega_1 * m (m = interior node mass), i.e. mode 1 is
+    critically damped for drag = 2. (NewtonIntegrator's local damping was
+    tried first: at 0.7 it destabilises the step near the critical dt and its
+    quasi-static creep takes ~3 s of simulated time at N = 40.) Converged when
+    the tip deflection changes by less than tol (relative) over four
+    consecutive checks, 0.05 T1 apart.
+    """
     O.forces.setPermF(ch.tip, Vector3(0, 0, P))
-    ch.newton.damping = damping
-    # YADE's local damping scales the force by up to (1 + damping): that stiffens the
-    # scheme, so relax with dt / sqrt(1 + damping) (the relaxation is not timed).
-    dt_run = O.dt
-    O.dt = dt_run / math.sqrt(1.0 + damping)
-    T1 = 1.0 / C.references("vibration")["f1"]
-    chunk = max(50, int(0.05 * T1 / O.dt))
-    prev = None
-    quiet = 0
-    t0 = time.perf_counter()
-    steps = 0
-    while O.time < max_sim:
-        run_steps(chunk)
-        steps += chunk
+    f1 = C.references("vibration")["f1"]
+    m = O.bodies[ch.nodes[1]].state.mass
+    b = drag * 2.0 * math.pi * f1 * m
+    eng = LinearDragEngine(ids=list(ch.nodes[1:]), nu=b / (6.0 * math.pi * C.RADIUS))
+    O.engines = O.engines[:-1] + [eng, O.engines[-1]]
+    chunk = max(50, int(0.05 / f1 / O.dt))
+    st = {"prev": None, "quiet": 0}
+
+    def check():
         z = ch.tip_state()[0]
-        if prev is not None and abs(z - prev) < tol * abs(z):
-            quiet += 1
-            if quiet >= 4:
-                break
+        if st["prev"] is not None and abs(z - st["prev"]) < tol * abs(z):
+            st["quiet"] += 1
         else:
-            quiet = 0
-        prev = z
-    ch.newton.damping = 0.0
-    O.dt = dt_run
-    return {"relax_sim_time": O.time, "relax_dt": dt_run / math.sqrt(1.0 + damping), "relax_steps": steps, "relax_wall": time.perf_counter() - t0,
-            "relax_converged": quiet >= 4}
+            st["quiet"] = 0
+        st["prev"] = z
+        return st["quiet"] >= 4
+
+    t0 = time.perf_counter()
+    it0 = O.iter
+    try:
+        run_steps(int(max_sim / O.dt), chunk, check)
+    finally:
+        O.engines = [e for e in O.engines if not isinstance(e, LinearDragEngine)]
+    return {"relax_sim_time": O.time, "relax_drag_b": b, "relax_steps": O.iter - it0,
+            "relax_wall": time.perf_counter() - t0, "relax_converged": st["quiet"] >= 4}
 
 
 def timed_segments(ch, repeats, segment_wall):
-    """Wall time per simulated second of undamped stepping: median of `repeats` segments."""
-    ch.newton.damping = 0.0
-    n = 200
-    t0 = time.perf_counter()
-    run_steps(n)
-    per_step = (time.perf_counter() - t0) / n
-    nseg = max(500, int(segment_wall / max(per_step, 1e-9)))
-    rates, walls = [], []
-    for _ in range(int(repeats)):
-        t0 = time.perf_counter()
-        run_steps(nseg)
-        w = time.perf_counter() - t0
-        walls.append(w)
-        rates.append(w / (nseg * O.dt))
-    return {"steps": nseg * int(repeats), "steps_per_repeat": nseg, "sim_time": nseg * O.dt * int(repeats),
+    """Wall time per simulated second of undamped stepping: median of `repeats` segments.
+
+    Segment boundaries are time-stamped by a PyRunner inside the loop; the
+    segment length is calibrated so one segment takes about segment_wall seconds.
+    """
+    marks = []
+
+    def mark():
+        marks.append((O.iter, time.perf_counter()))
+        return False
+
+    run_steps(2001, 1000, mark)
+    per_step = (marks[-1][1] - marks[0][1]) / (marks[-1][0] - marks[0][0])
+    nseg = max(1000, int(segment_wall / max(per_step, 1e-9)))
+    marks.clear()
+    repeats = int(repeats)
+    run_steps(nseg * (repeats + 1) + 1, nseg, mark)
+    seg = [(marks[i + 1][1] - marks[i][1], marks[i + 1][0] - marks[i][0]) for i in range(len(marks) - 1)]
+    seg = seg[-repeats:]
+    rates = [w / (n * O.dt) for w, n in seg]
+    walls = [w for w, n in seg]
+    steps = sum(n for w, n in seg)
+    return {"steps": steps, "steps_per_repeat": nseg, "repeats": len(seg), "sim_time": steps * O.dt,
             "wall_time": sum(walls), "wall_per_sim_s": statistics.median(rates),
             "wall_per_sim_s_all": rates, "wall_per_step": statistics.median(walls) / nseg}
 
@@ -254,12 +314,14 @@ def main():
     # ---- problem
     t0 = time.perf_counter()
     ch = Chain(N, ratchet, collider)
+    # YADE's p-wave estimate uses the node radius, not the node spacing: not used, reported only
+    res["dt_pwave"] = float(PWaveTimeStep())
     O.dt = dt
     res["build_wall"] = time.perf_counter() - t0
     if problem.startswith("static"):
         P = ref["load"]
-        tol = opts["relax_tol"] or 1e-10
-        res.update(relax(ch, P, opts["damping"], tol, max_sim=20.0))
+        tol = opts["relax_tol"] or 1e-8
+        res.update(relax(ch, P, opts["drag"], tol, max_sim=10.0))
         z, s, th = ch.tip_state()
         res.update({"tip_deflection": z, "axial_shortening": s, "tip_rotation": th,
                     "error_tip": C.rel_err(z, ref["tip_deflection"]),
@@ -272,29 +334,28 @@ def main():
         res["errors"] = {"tip": res["error_tip"]}
     else:
         P0 = ref["initial_tip_load"]
-        tol = opts["relax_tol"] or 1e-9
-        res.update(relax(ch, P0, opts["damping"], tol, max_sim=20.0))
+        # the released shape only has to excite modes 1 and 2: a loose tolerance is enough
+        tol = opts["relax_tol"] or 1e-6
+        res.update(relax(ch, P0, opts["drag"], tol, max_sim=10.0))
         res["initial_tip_deflection"] = ch.tip_state()[0]
         O.forces.setPermF(ch.tip, Vector3(0, 0, 0))
         ch.zero_velocities()
         ch.newton.damping = 0.0
-        # record the tip signal at >= 2.5 kHz (f3 = 124 Hz)
+        # record the tip signal at >= 2.5 kHz (f3 = 124 Hz) from a PyRunner
         every = max(1, int(4e-4 / dt))
-        ts, zs = [], []
         tip = O.bodies[ch.tip].state
+        t_start = O.time
+        ts, zs = [O.time], [tip.pos[2]]
 
         def rec():
-            ts.append(O.time)
+            # inside the step: positions are already at O.time + dt (O.time advances after the engines)
+            ts.append(O.time + O.dt)
             zs.append(tip.pos[2])
+            return False
 
-        # sample with a Python loop over O.run chunks (no PyRunner call overhead per step)
         n_samples = int(opts["record"] / (every * dt)) + 1
-        t_start = O.time
-        rec()
         t0 = time.perf_counter()
-        for _ in range(n_samples - 1):
-            run_steps(every)
-            rec()
+        run_steps((n_samples - 1) * every, every, rec)
         rec_wall = time.perf_counter() - t0
         t_arr = [t - t_start for t in ts]
         f_ref = [ref["f1"], ref["f2"], ref["f3"]]
