@@ -34,7 +34,8 @@ class Frames:
     intact: np.ndarray   # (F, E) bool
 
     def state(self, model: Model, i: int) -> State:
-        """A (force-free) state from frame i, e.g. to resume from it."""
+        """A state from frame i, with forces re-evaluated from the frame. For an exact
+        resume use ``exporters.hdf5.load_state``."""
         n, b = model.elements, model.blades
         s = State(c=self.c[i].copy(), t=self.t[i].copy(), v=self.v[i].copy(),
                w=self.w[i].copy(), intact=self.intact[i].copy(),

@@ -69,7 +69,7 @@ def simulate(scene: Scene, progress: bool | None = None, state: State | None = N
     sim = scene.simulation
     model = model or build_model(scene)
     state = initial_state(scene, model) if state is None else state.copy()
-    dt = choose_dt(model, sim.dt, sim.step_safety)
+    dt = float(choose_dt(model, sim.dt, sim.step_safety))
     if sim.dt != "auto":
         bound = stability_bound(model).dt_max
         if dt > bound and not sim.allow_unstable:
@@ -83,7 +83,8 @@ def simulate(scene: Scene, progress: bool | None = None, state: State | None = N
                           stacklevel=2)
     nsteps = max(0, int(math.ceil((sim.duration - state.time) / dt - 1e-9)))
     rec_every = max(1, int(round(sim.record_interval / dt)))
-    frame_every = max(1, int(round(sim.frame_interval / dt)))
+    # frames on record steps, so that a run resumed from a frame carries exact works
+    frame_every = rec_every * max(1, int(round(sim.frame_interval / (dt * rec_every))))
     n, nb = model.elements, model.blades
     nrec = nsteps // rec_every + 2
     nfr = nsteps // frame_every + 2

@@ -1,0 +1,389 @@
+"""HDF5: the whole result of a run in one file, ``result.h5``, and back.
+
+Layout (every dataset carries a ``unit`` attribute; tables whose columns differ in
+meaning also carry ``columns`` and ``column_units``, named after
+:mod:`stalkdem.layout`):
+
+  /                      attributes: format, format_version, stalkdem_version (the
+                         version that ran), writer_version (the version that wrote),
+                         h5py/numpy versions, created, dt, wall_time, compile_time,
+                         complete, message, scene (JSON of stalkdem.scene.to_dict),
+                         scene_extras (JSON of the API-only extras; arrays by reference)
+  /series/time, contact, acc, tip    the recorded time series
+  /cuts, /peak_force                 the cut log and peak contact force per blade
+  /frames/time, c, t, v, w, intact   the saved full states
+  /final/c, t, v, w, intact, G, U_joint, table, acc, cuts, peak   the end state
+  /model/<every Model field>         parameters and topology (global_damping a scalar)
+  /scene/<name>                      array-valued scene extras (initial fields)
+
+Arrays are stored as they are (same dtype, lossless gzip for the large ones), so
+:func:`read_result` returns them bit for bit. The file is written to a temporary file
+in the same folder and renamed over ``result.h5`` only when complete.
+
+:func:`load_state` rebuilds the kernel's state at a saved frame so that a run resumed
+from it (``stalkdem.simulate(scene, state=state, model=model)``) retraces the
+uninterrupted run: see its docstring.
+"""
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import json
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+import stalkdem
+from stalkdem import layout as L
+from stalkdem.model import Model, State
+from stalkdem.result import Frames, Result
+from stalkdem.scene import SECTIONS, PointLoad, Scene, from_dict, to_dict
+
+from ._common import ExportError, atomic_file, prepare_outdir
+
+FORMAT = "stalkdem-result"
+FORMAT_VERSION = 1
+FILENAME = "result.h5"
+#: datasets with more elements than this are gzip-compressed (lossless)
+COMPRESS_ABOVE = 65536
+
+
+# ---------------------------------------------------------------- column names/units
+def _columns(prefix: str, size_name: str) -> list[str]:
+    """Names of the slots of a layout table, in slot order (e.g. CT_FZ -> 'FZ')."""
+    size = getattr(L, size_name)
+    names = ["?"] * size
+    for k, v in vars(L).items():
+        if k.startswith(prefix) and k != size_name and isinstance(v, int) and 0 <= v < size:
+            names[v] = k[len(prefix):]
+    return names
+
+
+_CT_UNITS = {"ELEMENT": "-", "S": "-", "DEPTH": "m", "FZ": "N", "FSPRING": "N",
+             "FDAMPER": "N", "FT": "N", "TORQUE": "N*m", "MX": "m", "MY": "m", "MZ": "m",
+             "PKNIFE": "W", "PDRIVE": "W", "PSTALK": "W", "PDAMP": "W", "PSLIDE": "W"}
+_ACC_UNITS = {"TIME": "s", "STEPS": "-", "NCUTS": "-"}  # every other slot: J
+_CUT_UNITS = {"TIME": "s", "JOINT": "-", "BLADE": "-", "FORCE": "N", "Y": "m"}
+_ROTOR_UNITS = {"BLADES": "-", "OMEGA": "rad/s", "PHASE0": "rad", "HUB": "m",
+                "RADIUS": "m", "SHAFT_X": "m", "SHAFT_Y": "m", "SHAFT_Z": "m",
+                "ADVANCE": "m/s"}
+_CONTACT_UNITS = {"SPRING": "N/m", "DAMPER": "N*s/m", "YFRAC": "-", "XTOL": "m",
+                  "MAXPEN": "m", "VSLIDE": "m/s", "CUT_FORCE": "N", "CUT_ON": "-"}
+
+
+def _table(prefix, size_name, units, default="?"):
+    cols = _columns(prefix, size_name)
+    return cols, [units.get(c, default) for c in cols]
+
+
+TABLES = {
+    "contact": _table("CT_", "CT_SIZE", _CT_UNITS),
+    "acc": _table("A_", "ACC_SIZE", _ACC_UNITS, default="J"),
+    "cuts": _table("CUT_", "CUT_SIZE", _CUT_UNITS),
+    "rotor": _table("R_", "ROTOR_SIZE", _ROTOR_UNITS),
+    "contact_params": _table("C_", "CONTACT_SIZE", _CONTACT_UNITS),
+}
+
+_STATE_UNITS = {"c": "m", "t": "1 (unit vector)", "v": "m/s", "w": "rad/s",
+                "intact": "bool", "G": "N (columns 0-2), N*m (columns 3-5)",
+                "U_joint": "J", "table": None, "acc": None, "cuts": None, "peak": "N"}
+_MODEL_UNITS = {"length": "m", "mass": "kg", "inertia": "kg*m^2", "radius": "m",
+                "k_n": "N/m", "k_s": "N/m", "k_b": "N*m/rad", "c_b": "N*m*s/rad",
+                "base_point": "m", "base_tangent": "1 (unit vector)",
+                "gravity": "m/s^2", "global_damping": "1/s", "load_elem": "-",
+                "load_force": "N", "rotor": None, "contact": None}
+_TABLE_OF = {("final", "table"): "contact", ("final", "acc"): "acc",
+             ("final", "cuts"): "cuts", ("model", "rotor"): "rotor",
+             ("model", "contact"): "contact_params", ("series", "contact"): "contact",
+             ("series", "acc"): "acc", ("", "cuts"): "cuts"}
+
+
+def _put(group: h5py.Group, name: str, value, unit: str | None = None, table=None):
+    a = np.asarray(value)
+    kw = {}
+    if a.size > COMPRESS_ABOVE:
+        kw = dict(compression="gzip", compression_opts=4, shuffle=True)
+    ds = group.create_dataset(name, data=a, **kw)
+    if table is not None:
+        cols, units = TABLES[table]
+        ds.attrs["columns"] = cols
+        ds.attrs["column_units"] = units
+        ds.attrs["unit"] = "see column_units (last axis)"
+    else:
+        ds.attrs["unit"] = unit if unit is not None else "-"
+    return ds
+
+
+# ---------------------------------------------------------------- scene (de)serialising
+def _extras_to_json(scene: Scene, h5: h5py.File) -> str:
+    """The API-only scene fields (everything but the file sections) as JSON; arrays go
+    to /scene/<name> datasets and are referenced as {"dataset": name}."""
+    out = {}
+    grp = None
+    for f in dataclasses.fields(Scene):
+        if f.name in SECTIONS:
+            continue
+        val = getattr(scene, f.name)
+        if val is None:
+            out[f.name] = None
+        elif f.name == "point_loads":
+            out[f.name] = [{"node": int(p.node),
+                            "force": [x if isinstance(x, int) else float(x)
+                                      for x in np.asarray(p.force).tolist()]}
+                           for p in val]
+        elif isinstance(val, np.ndarray) or (isinstance(val, (list, tuple)) and val
+                                             and isinstance(val[0], (list, tuple,
+                                                                     np.ndarray))):
+            if grp is None:
+                grp = h5.require_group("scene")
+            _put(grp, f.name, np.asarray(val),
+                 {"initial_displacement": "m", "initial_velocity": "m/s"}.get(f.name))
+            out[f.name] = {"dataset": f.name}
+        else:
+            out[f.name] = np.asarray(val).tolist() if isinstance(val, np.generic) \
+                else [int(x) if isinstance(x, (int, np.integer)) else x for x in val] \
+                if isinstance(val, (list, tuple)) else val
+    return json.dumps(out)
+
+
+def _scene_from(h5: h5py.File) -> Scene:
+    scene = from_dict(json.loads(h5.attrs["scene"]))
+    extras = json.loads(h5.attrs.get("scene_extras", "{}"))
+    names = {f.name for f in dataclasses.fields(Scene)}
+    for name, val in extras.items():
+        if name not in names:
+            continue  # an extra this stalkdem does not know
+        if isinstance(val, dict) and "dataset" in val:
+            val = h5["scene"][val["dataset"]][()]
+        elif name == "point_loads":
+            val = [PointLoad(node=int(p["node"]), force=tuple(p["force"])) for p in val]
+        setattr(scene, name, val)
+    return scene.validated()
+
+
+# ---------------------------------------------------------------- write
+def write_result(result: Result, outdir) -> Path:
+    """Write ``outdir/result.h5`` (atomically) holding the whole result; returns its
+    path. ExportError if the folder cannot be written."""
+    out = prepare_outdir(outdir)
+    target = out / FILENAME
+    with atomic_file(target) as tmp:
+        try:
+            with h5py.File(tmp, "w") as h5:
+                _write(h5, result)
+        except OSError as exc:
+            raise ExportError(f"cannot write {target}: {exc}") from exc
+    return target
+
+
+def _write(h5: h5py.File, r: Result) -> None:
+    a = h5.attrs
+    a["format"] = FORMAT
+    a["format_version"] = FORMAT_VERSION
+    a["stalkdem_version"] = r.version
+    a["writer_version"] = stalkdem.__version__
+    a["h5py_version"] = h5py.__version__
+    a["numpy_version"] = np.__version__
+    a["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    a["dt"] = float(r.dt)
+    a["dt_unit"] = "s"
+    a["wall_time"] = float(r.wall_time)
+    a["compile_time"] = float(r.compile_time)
+    a["time_unit"] = "s (wall_time, compile_time)"
+    a["complete"] = bool(r.complete)
+    a["message"] = r.message
+    a["scene"] = json.dumps(to_dict(r.scene))
+    a["scene_extras"] = _extras_to_json(r.scene, h5)
+
+    s = h5.create_group("series")
+    _put(s, "time", r.time, "s")
+    _put(s, "contact", r.contact, table="contact")
+    _put(s, "acc", r.acc, table="acc")
+    _put(s, "tip", r.tip, "m")
+    _put(h5, "cuts", r.cuts, table="cuts")
+    _put(h5, "peak_force", r.peak_force, "N")
+
+    fr = h5.create_group("frames")
+    for f in dataclasses.fields(Frames):
+        _put(fr, f.name, getattr(r.frames, f.name),
+             "s" if f.name == "time" else _STATE_UNITS[f.name])
+
+    fi = h5.create_group("final")
+    for f in dataclasses.fields(State):
+        _put(fi, f.name, getattr(r.final, f.name), _STATE_UNITS.get(f.name),
+             table=_TABLE_OF.get(("final", f.name)))
+
+    mo = h5.create_group("model")
+    for f in dataclasses.fields(Model):
+        _put(mo, f.name, getattr(r.model, f.name), _MODEL_UNITS.get(f.name),
+             table=_TABLE_OF.get(("model", f.name)))
+
+
+# ---------------------------------------------------------------- read
+def _open(path) -> h5py.File:
+    p = Path(path)
+    if p.is_dir():
+        p = p / FILENAME
+    try:
+        h5 = h5py.File(p, "r")
+    except OSError as exc:
+        raise ExportError(f"cannot read {p}: {exc}") from exc
+    if h5.attrs.get("format") != FORMAT:
+        h5.close()
+        raise ExportError(f"{p} is not a stalkdem result file")
+    if int(h5.attrs.get("format_version", 0)) > FORMAT_VERSION:
+        h5.close()
+        raise ExportError(f"{p} has format version {h5.attrs['format_version']}, "
+                          f"newer than this reader ({FORMAT_VERSION})")
+    return h5
+
+
+def _group_fields(grp: h5py.Group, cls) -> dict:
+    out = {}
+    for f in dataclasses.fields(cls):
+        if f.name not in grp:
+            raise ExportError(f"{grp.file.filename}: missing {grp.name}/{f.name}")
+        out[f.name] = grp[f.name][()]
+    return out
+
+
+def _model_from(h5: h5py.File) -> Model:
+    m = _group_fields(h5["model"], Model)
+    m["global_damping"] = float(m["global_damping"])
+    return Model(**m)
+
+
+def read_result(path) -> Result:
+    """Read ``result.h5`` (or a folder holding it) back into an equal
+    :class:`stalkdem.Result`: every array bit for bit, the scene equal."""
+    with _open(path) as h5:
+        a = h5.attrs
+        return Result(
+            scene=_scene_from(h5), model=_model_from(h5), dt=float(a["dt"]),
+            time=h5["series/time"][()], contact=h5["series/contact"][()],
+            acc=h5["series/acc"][()], tip=h5["series/tip"][()], cuts=h5["cuts"][()],
+            peak_force=h5["peak_force"][()],
+            frames=Frames(**_group_fields(h5["frames"], Frames)),
+            final=State(**_group_fields(h5["final"], State)),
+            wall_time=float(a["wall_time"]), compile_time=float(a["compile_time"]),
+            complete=bool(a["complete"]), message=str(a["message"]),
+            version=str(a["stalkdem_version"]))
+
+
+# ---------------------------------------------------------------- resume
+def _direct_state(r: Result, i: int):
+    """(state, touching): the kernel's state at frame i re-evaluated from the frame, and
+    whether a blade touches the stalk there; exact when none does (every other force
+    depends on positions only)."""
+    from stalkdem.integrator import N_CLASSES, compute_forces, kinetic_energy
+    model, fr = r.model, r.frames
+    time = float(fr.time[i])
+    c, t, v, w = (np.ascontiguousarray(getattr(fr, k)[i]).copy() for k in "ctvw")
+    intact = fr.intact[i].copy()
+    n, nb = model.elements, model.blades
+    cuts = r.cuts
+    # joints that broke in the step ending at this frame were intact when its forces
+    # were evaluated (the cut rule follows the force evaluation)
+    intact_f = intact.copy()
+    if cuts.shape[0]:
+        now = cuts[:, L.CUT_TIME] == time
+        intact_f[cuts[now, L.CUT_JOINT].astype(int)] = True
+    G = np.zeros((N_CLASSES, n, 6))
+    U = np.zeros(n)
+    table = np.zeros((nb, L.CT_SIZE))
+    acc = np.zeros(L.ACC_SIZE)
+    acc[L.A_TIME] = time
+    compute_forces(c, t, v, w, model.mass, model.inertia, model.length, intact_f,
+                   *model.joint_args(), G, U, table, acc)
+    acc[L.A_U_BONDS] = float(U[intact].sum())
+    acc[L.A_KINETIC] = kinetic_energy(model.mass, model.inertia, v, w)
+    touching = bool(nb and np.any(table[:, L.CT_ELEMENT] >= 0))
+    rec = np.flatnonzero(r.time == time)
+    if rec.size:                     # a record of this very step: exact
+        k = int(rec[-1])
+        acc = r.acc[k].copy()
+        if not touching:
+            table = r.contact[k].copy()
+    else:                            # works and dissipations of the last record before
+        before = np.flatnonzero(r.time < time)
+        if before.size:
+            k = int(before[-1])
+            keep = acc.copy()
+            acc = r.acc[k].copy()
+            for slot in (L.A_TIME, L.A_U_BONDS, L.A_U_CONTACT, L.A_U_GRAVITY,
+                         L.A_KINETIC):
+                acc[slot] = keep[slot]
+            acc[L.A_STEPS] = r.acc[k, L.A_STEPS] + round((time - r.time[k]) / r.dt)
+    cutlog = np.zeros((n, L.CUT_SIZE))
+    done = cuts[cuts[:, L.CUT_TIME] <= time] if cuts.shape[0] else cuts
+    cutlog[:done.shape[0]] = done
+    acc[L.A_NCUTS] = done.shape[0]
+    upto = r.time <= time
+    peak = np.abs(r.contact[upto][:, :, L.CT_FZ]).max(0) if upto.any() and nb \
+        else np.zeros(nb)
+    state = State(c=c, t=t, v=v, w=w, intact=intact, G=G, U_joint=U, table=table,
+                  acc=acc, cuts=cutlog, peak=np.ascontiguousarray(peak, float))
+    return state, touching
+
+
+def _kernel_state(r: Result, i: int) -> State:
+    s, touching = _direct_state(r, i)
+    if not touching:
+        return s
+    # A blade touches at frame i: its damper and sliding force were evaluated by the
+    # kernel with the step's half-step velocities, which the frame does not hold.
+    # Replay instead, with the kernel itself, from the last earlier frame where no blade
+    # touches (exact, as above) or from the run's start, to this frame's step.
+    import copy
+    start = None
+    for j in range(i - 1, -1, -1):
+        sj, touching_j = _direct_state(r, j)
+        if not touching_j:
+            start = sj
+            break
+    if start is None:
+        if r.frames.time[0] == 0.0 and r.acc.size and r.acc[0, L.A_STEPS] == 0.0:
+            from stalkdem.model import initial_state
+            start = initial_state(r.scene, r.model)
+        else:
+            return s   # a resumed run with contact at every frame: best effort
+    scene = copy.deepcopy(r.scene)
+    scene.simulation.duration = float(r.frames.time[i])
+    replay = stalkdem.simulate(scene, progress=False, state=start, model=r.model)
+    if replay.final.time != r.frames.time[i]:
+        raise ExportError(f"replaying to frame {i} ended at t = {replay.final.time!r} s, "
+                          f"not at the frame's t = {r.frames.time[i]!r} s")
+    return replay.final
+
+
+def load_state(path, frame: int = -1):
+    """``(scene, model, state)`` to resume a saved run from frame ``frame``:
+    ``stalkdem.simulate(scene, state=state, model=model)`` then runs from the frame's
+    time to ``scene.simulation.duration``.
+
+    A frame is saved after a whole number of steps, so its time lies exactly on the
+    uninterrupted run's step grid (it is the same accumulated float); the state is the
+    one the kernel held at that step:
+
+    * positions and velocities from the frame, forces G re-evaluated at them (with the
+      joints that broke in that very step still intact, as the kernel evaluated them:
+      the cut rule follows the force evaluation). When no blade touches the stalk at the
+      frame, every force depends on positions only, so this is exact;
+    * when a blade touches, the contact's damper and sliding force depend on the
+      step's half-step velocities, which a frame does not hold: the state is then
+      replayed with the kernel from the last earlier frame where no blade touches (or
+      from the run's start) up to the frame's step, which is exact too;
+    * energies and the contact table as evaluated; works and dissipations from the
+      record written at the same step when there is one, else from the last record
+      before (they then lag by less than a record interval); step and cut counters and
+      the cut log from the result up to the frame; ``peak`` (peak force per blade) is
+      the largest |F_z| among the records up to the frame (a lower bound: peaks between
+      records are not saved).
+    """
+    r = read_result(path)
+    nf = r.frames.time.shape[0]
+    i = frame + nf if frame < 0 else frame
+    if not 0 <= i < nf:
+        raise ExportError(f"frame {frame} is out of range: {path} holds {nf} frames")
+    return r.scene, r.model, _kernel_state(r, i)

@@ -1,0 +1,196 @@
+"""exporters.hdf5: the whole result in result.h5 and back, bit for bit; resuming a run
+from a saved frame; writing is all or nothing."""
+import dataclasses
+import functools
+
+import h5py
+import numpy as np
+import pytest
+
+import stalkdem
+from stalkdem import layout as L
+from exporters import ExportError, hdf5
+from exporter_fixtures import (assert_results_equal, default_run, extras_scene)
+
+# Resuming from a frame retraces the uninterrupted run. The kernel is deterministic and
+# a frame lies exactly on the step grid; load_state rebuilds the kernel's state there
+# exactly (see its docstring). Measured over every frame of the default scene (62):
+# all 62 resumed end states bit-identical to the uninterrupted run. With the rigid
+# joint model (RATTLE constraints) over the 31 frames of a 0.03 s run: worst 1.5e-11 in
+# the unit axes t, 2e-13 m in c, 1.3e-12 relative in v and w (the constraint solve is
+# not bit-reproducible from a rebuilt state). The limits leave a margin of ~100 over
+# that for round-off amplified by the cutting.
+ATOL_POS = 1e-12        # m (c)
+ATOL_AXIS = 1e-9        # unit-vector components (t)
+RTOL_VEL = 1e-10        # of the largest |v| or |w| of the end state
+
+
+def test_round_trip_default_bit_for_bit(tmp_path):
+    r = default_run()
+    path = hdf5.write_result(r, tmp_path / "out")
+    assert path == (tmp_path / "out" / "result.h5").absolute()
+    back = hdf5.read_result(path)
+    assert_results_equal(r, back)
+    # the folder form reads too
+    assert_results_equal(r, hdf5.read_result(tmp_path / "out"))
+    assert [p.name for p in (tmp_path / "out").iterdir()] == ["result.h5"]
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_round_trip_scene_extras_and_incomplete_run(tmp_path):
+    r = stalkdem.simulate(extras_scene(), progress=False)
+    assert_results_equal(r, hdf5.read_result(hdf5.write_result(r, tmp_path / "a")))
+    # an unstable run: NaNs, complete=False and its message survive
+    scene = stalkdem.Scene()
+    scene.simulation.duration = 0.02
+    scene.simulation.dt = 1e-4        # ~13 times the stability bound
+    if hasattr(scene.simulation, "allow_unstable"):
+        scene.simulation.allow_unstable = True
+    with pytest.raises(stalkdem.InstabilityError) as exc:
+        stalkdem.simulate(scene, progress=False)
+    bad = exc.value.result
+    assert not bad.complete and bad.message
+    back = hdf5.read_result(hdf5.write_result(bad, tmp_path / "b"))
+    assert_results_equal(bad, back)
+    assert not back.complete and back.message == bad.message
+
+
+def test_units_columns_and_metadata(tmp_path):
+    r = default_run()
+    with h5py.File(hdf5.write_result(r, tmp_path), "r") as h5:
+        a = h5.attrs
+        assert a["format"] == "stalkdem-result"
+        assert a["stalkdem_version"] == r.version == stalkdem.__version__
+        assert a["dt"] == r.dt and a["complete"]
+        seen = []
+        h5.visititems(lambda name, obj: seen.append((name, obj))
+                      if isinstance(obj, h5py.Dataset) else None)
+        assert len(seen) > 30
+        for name, ds in seen:
+            assert "unit" in ds.attrs, name
+        assert h5["series/time"].attrs["unit"] == "s"
+        assert h5["frames/v"].attrs["unit"] == "m/s"
+        assert h5["model/k_b"].attrs["unit"] == "N*m/rad"
+        cols = list(h5["series/contact"].attrs["columns"])
+        assert cols[L.CT_FZ] == "FZ" and list(h5["series/contact"].attrs[
+            "column_units"])[L.CT_FZ] == "N"
+        assert list(h5["series/acc"].attrs["columns"])[L.A_KINETIC] == "KINETIC"
+
+
+def test_failed_write_leaves_previous_file_and_no_debris(tmp_path, monkeypatch):
+    r = default_run()
+    out = tmp_path / "out"
+    first = hdf5.write_result(r, out)
+    before = first.read_bytes()
+
+    def boom(h5, result):
+        h5.create_dataset("half", data=np.zeros(10))
+        raise RuntimeError("disk on fire")
+
+    monkeypatch.setattr(hdf5, "_write", boom)
+    with pytest.raises(RuntimeError, match="disk on fire"):
+        hdf5.write_result(r, out)
+    assert first.read_bytes() == before
+    assert sorted(p.name for p in out.iterdir()) == ["result.h5"]
+
+
+def test_unwritable_path_is_an_export_error_naming_it(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    with pytest.raises(ExportError, match="a_file"):
+        hdf5.write_result(default_run(), blocker / "sub")
+    with pytest.raises(ExportError, match="not_there"):
+        hdf5.read_result(tmp_path / "not_there.h5")
+    blocker_h5 = tmp_path / "x.h5"
+    blocker_h5.write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 64)
+    with pytest.raises(ExportError):
+        hdf5.read_result(blocker_h5)
+
+
+JOINT_MODELS = ["spring"] + (["rigid"] if "joint_model" in
+                              {f.name for f in dataclasses.fields(stalkdem.Stalk)} else [])
+
+
+@functools.lru_cache(maxsize=None)
+def _resume_run(joint_model):
+    if joint_model == "spring":
+        return default_run(0.03)
+    scene = stalkdem.Scene()
+    scene.simulation.duration = 0.03
+    scene.stalk.joint_model = joint_model
+    return stalkdem.simulate(scene, progress=False)
+
+
+@pytest.mark.parametrize("joint_model", JOINT_MODELS)
+def test_resume_from_saved_frames_retraces_the_run(tmp_path, joint_model):
+    r = _resume_run(joint_model)
+    path = hdf5.write_result(r, tmp_path)
+    nf = r.frames.time.shape[0]
+    # frames where a blade touches the stalk (the contact force depends on half-step
+    # velocities a frame does not hold) and three others
+    touching = [k for k in range(1, nf - 1)
+                if hdf5._direct_state(r, k)[1]]
+    others = [k for k in range(1, nf - 1) if k not in touching]
+    assert touching, "the test wants at least one frame with a blade in contact"
+    frames = sorted(set(touching[:3] + [others[0], others[len(others) // 2],
+                                        others[-1]]))
+    vmax, wmax = np.abs(r.final.v).max(), np.abs(r.final.w).max()
+    for k in frames:
+        scene, model, state = hdf5.load_state(path, frame=k)
+        # the frame is on the run's step grid
+        steps = state.time / r.dt
+        assert state.time == r.frames.time[k] and abs(steps - round(steps)) < 1e-6
+        resumed = stalkdem.simulate(scene, state=state, model=model, progress=False)
+        f, g = r.final, resumed.final
+        assert g.time == f.time and resumed.steps == r.steps, k
+        assert np.array_equal(g.intact, f.intact), k
+        assert resumed.cuts.shape == r.cuts.shape, k
+        assert np.abs(resumed.cuts - r.cuts).max() <= 1e-12, k
+        assert np.abs(g.c - f.c).max() <= ATOL_POS, k
+        assert np.abs(g.t - f.t).max() <= ATOL_AXIS, k
+        assert np.abs(g.v - f.v).max() <= RTOL_VEL * vmax, k
+        assert np.abs(g.w - f.w).max() <= RTOL_VEL * wmax, k
+        # energies now are state functions: they agree too
+        for slot in (L.A_KINETIC, L.A_U_BONDS, L.A_U_GRAVITY):
+            assert resumed.acc[-1, slot] == pytest.approx(r.acc[-1, slot], rel=1e-9,
+                                                          abs=1e-15), k
+
+
+def test_load_state_last_frame_and_bad_frame(tmp_path):
+    r = default_run(0.03)
+    path = hdf5.write_result(r, tmp_path)
+    scene, model, state = hdf5.load_state(path)          # frame -1: the end
+    assert state.time == r.final.time
+    for name in "ctvw":
+        assert np.array_equal(getattr(state, name), getattr(r.final, name))
+    assert np.array_equal(state.G, r.final.G)
+    with pytest.raises(ExportError, match="out of range"):
+        hdf5.load_state(path, frame=r.frames.time.shape[0])
+
+
+def test_writers_registry_all_or_nothing(tmp_path, monkeypatch):
+    """WRITERS[name](result, outdir) -> Path, as the command line calls them; each
+    leaves its output complete or not at all, and no temporary files behind."""
+    import exporters
+    from exporters import liggghts
+    assert set(exporters.WRITERS) == {"hdf5", "liggghts", "yade", "vtk"}
+    r = default_run()
+    out = tmp_path / "out"
+    made = {name: w(r, out) for name, w in exporters.WRITERS.items()}
+    assert made["hdf5"] == (out / "result.h5").absolute()
+    for name in ("liggghts", "yade", "vtk"):
+        assert made[name] == (out / name).absolute() and made[name].is_dir()
+    assert sorted(p.name for p in out.iterdir()) == ["liggghts", "result.h5", "vtk",
+                                                     "yade"]
+    # a writer failing half-way: the previous folder stays, nothing half-written
+    before = sorted(p.name for p in made["liggghts"].iterdir())
+
+    def boom(*a, **k):
+        raise OSError(5, "Input/output error", "in.stalkdem")
+
+    monkeypatch.setattr(liggghts, "_write_script", boom)
+    with pytest.raises(ExportError, match="in.stalkdem"):
+        exporters.WRITERS["liggghts"](r, out)
+    assert sorted(p.name for p in made["liggghts"].iterdir()) == before
+    assert sorted(p.name for p in out.iterdir()) == ["liggghts", "result.h5", "vtk",
+                                                     "yade"]
