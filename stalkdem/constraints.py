@@ -56,11 +56,17 @@ def _inv3(m, out):
 
 
 @njit(cache=True)
-def factor(t, mass, active, Dinv, Lm, tmp):
+def factor(t, mass, active, Dinv, Lm, tmp, Off):
     """Block Thomas factorisation of K at axes t: Dinv[j] = (reduced diagonal)^-1,
-    Lm[j] = K_j,j-1 Dinv[j-1]. Inactive joints get identity rows. tmp: (3, 3, 3)."""
+    Lm[j] = K_j,j-1 Dinv[j-1], Off[j] = K_j,j+1 (through element j, zero where either
+    joint is inactive). Inactive joints get identity rows. tmp: (3, 3, 3)."""
     n = t.shape[0]
     D, O, X = tmp[0], tmp[1], tmp[2]
+    for j in range(n):
+        if j + 1 < n and active[j] and active[j + 1]:
+            _blocks(t, mass, j, Off[j], 1)
+        else:
+            Off[j, :, :] = 0.0
     for j in range(n):
         if not active[j]:
             for a in range(3):
@@ -75,7 +81,7 @@ def factor(t, mass, active, Dinv, Lm, tmp):
                 for b in range(3):
                     D[a, b] += X[a, b]
         if j > 0 and active[j - 1]:
-            _blocks(t, mass, j - 1, O, 1)          # K_j,j-1 (symmetric)
+            O = Off[j - 1]                         # K_j,j-1 (symmetric)
             for a in range(3):
                 for b in range(3):
                     s = 0.0
@@ -96,9 +102,9 @@ def factor(t, mass, active, Dinv, Lm, tmp):
 
 
 @njit(cache=True)
-def solve(t, mass, active, Dinv, Lm, r, x, O):
-    """Solve K x = r with the factorisation (r is overwritten). O: (3, 3) scratch."""
-    n = t.shape[0]
+def solve(active, Dinv, Lm, Off, r, x):
+    """Solve K x = r with the factorisation (r is overwritten)."""
+    n = r.shape[0]
     for j in range(1, n):
         if active[j]:
             r0, r1, r2 = r[j - 1, 0], r[j - 1, 1], r[j - 1, 2]
@@ -110,7 +116,7 @@ def solve(t, mass, active, Dinv, Lm, r, x, O):
             continue
         q0, q1, q2 = r[j, 0], r[j, 1], r[j, 2]
         if j + 1 < n and active[j + 1]:
-            _blocks(t, mass, j, O, 1)              # K_j,j+1 through element j
+            O = Off[j]                             # K_j,j+1 through element j
             y0, y1, y2 = x[j + 1, 0], x[j + 1, 1], x[j + 1, 2]
             q0 -= O[0, 0] * y0 + O[0, 1] * y1 + O[0, 2] * y2
             q1 -= O[1, 0] * y0 + O[1, 1] * y1 + O[1, 2] * y2
@@ -192,16 +198,16 @@ def rates(v, w, t, length, active, gd):
 
 
 @njit(cache=True)
-def project_velocities(v, w, t, mass, inertia, length, active, Dinv, Lm, tmp, r, x,
-                       refactor):
+def project_velocities(v, w, t, mass, inertia, length, active, Dinv, Lm, tmp, Off, r,
+                       x, refactor):
     """Velocity stage: remove g_dot (one solve), refactoring K at t first if asked."""
     if refactor:
-        factor(t, mass, active, Dinv, Lm, tmp)
+        factor(t, mass, active, Dinv, Lm, tmp, Off)
     rates(v, w, t, length, active, r)
     for j in range(r.shape[0]):
         for d in range(3):
             r[j, d] = -r[j, d]
-    solve(t, mass, active, Dinv, Lm, r, x, tmp[0])
+    solve(active, Dinv, Lm, Off, r, x)
     apply_impulses(x, active, t, mass, inertia, length, v, w, 1.0)
 
 
@@ -228,7 +234,7 @@ def _rotate(tx, ty, tz, wx, wy, wz, dt):
 
 @njit(cache=True)
 def position_stage(c, t, v, w, mass, inertia, length, active, base_point, dt, Dinv,
-                   Lm, tmp, lam, r, x, c1, t1):
+                   Lm, tmp, Off, lam, r, x, c1, t1):
     """Add impulses to the half-step velocities (v, w) so that the drift by dt lands
     on g = 0; the factorisation must be of K at t. ``lam`` holds the previous step's
     impulses on entry (a warm start; zeros at first) and this step's on return.
@@ -250,7 +256,7 @@ def position_stage(c, t, v, w, mass, inertia, length, active, base_point, dt, Di
         for j in range(n):
             for d in range(3):
                 r[j, d] = -r[j, d] / dt
-        solve(t, mass, active, Dinv, Lm, r, x, tmp[0])
+        solve(active, Dinv, Lm, Off, r, x)
         apply_impulses(x, active, t, mass, inertia, length, v, w, 1.0)
         for j in range(n):
             for d in range(3):

@@ -215,22 +215,22 @@ def step_rigid(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
                rotor, contact, G, U_joint, table, acc, cuts, peak, scratch, cs, dt):
     """One RATTLE step with the intact joints as exact constraints
     (:mod:`stalkdem.constraints`); otherwise as :func:`step`. ``cs`` holds the
-    constraint work arrays (Dinv, Lm, tmp, lam, r, x, c1, t1) and, on entry, the
+    constraint work arrays (Dinv, Lm, tmp, Off, lam, r, x, c1, t1) and, on entry, the
     factorisation of K at the current axes. Returns False if the constraints could not
     be met."""
-    Dinv, Lm, tmp, lam, r, x, c1, t1 = cs
+    Dinv, Lm, tmp, Off, lam, r, x, c1, t1 = cs
     h = 0.5 * dt
     n = c.shape[0]
     # dampers on the constrained chain: the damping sub-step and its projection back
     # onto the constraints together are the dampers' effect (booked as dissipated)
     if damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping, h, scratch):
-        project_velocities(v, w, t, mass, inertia, length, intact, Dinv, Lm, tmp, r, x,
+        project_velocities(v, w, t, mass, inertia, length, intact, Dinv, Lm, tmp, Off, r, x,
                            False)
         acc[A_D_DAMPERS] += acc[A_KINETIC] - kinetic_energy(mass, inertia, v, w)
     for e in range(n):
         _kick_element(G, mass, inertia, t, v, w, h, e)
     if position_stage(c, t, v, w, mass, inertia, length, intact, base_point, dt, Dinv,
-                      Lm, tmp, lam, r, x, c1, t1) < 0:
+                      Lm, tmp, Off, lam, r, x, c1, t1) < 0:
         return False
     p_stalk = p_load = 0.0
     for e in range(n):
@@ -281,11 +281,11 @@ def step_rigid(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
     acc[A_D_CSLIDE] += h * p_cslide
     # RATTLE's velocity stage, with K refactored at the new axes (kept for the next
     # step's position stage)
-    project_velocities(v, w, t, mass, inertia, length, intact, Dinv, Lm, tmp, r, x,
+    project_velocities(v, w, t, mass, inertia, length, intact, Dinv, Lm, tmp, Off, r, x,
                        True)
     ke = kinetic_energy(mass, inertia, v, w)
     if damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping, h, scratch):
-        project_velocities(v, w, t, mass, inertia, length, intact, Dinv, Lm, tmp, r, x,
+        project_velocities(v, w, t, mass, inertia, length, intact, Dinv, Lm, tmp, Off, r, x,
                            False)
         ke3 = kinetic_energy(mass, inertia, v, w)
         acc[A_D_DAMPERS] += ke - ke3
@@ -312,12 +312,11 @@ def advance(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_
     last = n - 1
     scratch = np.empty((n, 2))
     cs = (np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty((3, 3, 3)),
-          np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)),
-          np.empty((n, 3)))
-    cs[3][:] = 0.0
+          np.empty((n, 3, 3)), np.zeros((n, 3)), np.empty((n, 3)), np.empty((n, 3)),
+          np.empty((n, 3)), np.empty((n, 3)))
     if rigid:
         project_velocities(v, w, t, mass, inertia, length, intact, cs[0], cs[1], cs[2],
-                           cs[4], cs[5], True)
+                           cs[3], cs[5], cs[6], True)
         acc[A_KINETIC] = kinetic_energy(mass, inertia, v, w)
     for i in range(nsteps):
         if rigid:
