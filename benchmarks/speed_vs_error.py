@@ -96,6 +96,8 @@ def timed(scene, repeats):
     for _ in range(repeats):
         r = stalkdem.simulate(scene, progress=False)
         walls.append(r.wall_time)
+        if r.wall_time > SINGLE_RUN_SECONDS:
+            break   # long enough to be timed once
     return r, statistics.median(walls), r.compile_time
 
 
@@ -264,7 +266,7 @@ def main(argv=None):
     p.add_argument("--quick", action="store_true", help="small version (smoke test)")
     p.add_argument("--out", default=str(HERE / "results"), help="output folder")
     p.add_argument("--no-peers", action="store_true")
-    p.add_argument("--budget", type=float, default=60.0,
+    p.add_argument("--budget", type=float, default=30.0,
                    help="skip a setting whose estimated wall time exceeds this (s)")
     args = p.parse_args(argv)
     BUDGET = args.budget if not args.quick else 5.0
@@ -491,6 +493,8 @@ def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, e
 
 
 BUDGET = 60.0
+#: a run longer than this (s) is timed once, not repeated
+SINGLE_RUN_SECONDS = 5.0
 
 if __name__ == "__main__":
     main()

@@ -64,3 +64,14 @@ def test_bad_scene_exits_2_and_leaves_outdir_alone(tmp_path, text, key):
     assert key in p.stderr and "not allowed" in p.stderr
     assert (out / "summary.json").read_text() == "earlier run"
     assert sorted(x.name for x in out.iterdir()) == ["summary.json"]
+
+
+def test_export_from_a_saved_run(run_dir, tmp_path):
+    out = tmp_path / "yade-input"
+    p = stalkdem("export", str(run_dir / "result.h5"), "--to", "yade", "-o", str(out))
+    assert p.returncode == 0, p.stderr
+    assert (out / "yade" / "stalkdem.py").is_file()
+    bad = stalkdem("export", str(run_dir / "result.h5"), "--to", "abaqus", "-o",
+                   str(tmp_path / "x"))
+    assert bad.returncode == 2 and "abaqus" in bad.stderr
+    assert not (tmp_path / "x").exists()
