@@ -45,6 +45,8 @@ LENGTH, EI, MU = 0.3, Scene().stalk.bending_stiffness, Scene().stalk.mass_per_le
 LOADS = {"1a": 0.01, "1b": 1e-4}
 #: simulated time of the dynamic relaxation to the static shape (mode 1 critically damped)
 RELAX_TIME = 0.3
+#: simulated time of the undamped run that times the static problems' stepping
+STATIC_TIMED_TIME = 0.1
 #: periods of f1 (mode-1 run) and of f2 (mode-2 run) in the vibration problem
 PERIODS = 6
 #: initial tip amplitude of the vibration runs (small: linear)
@@ -109,11 +111,15 @@ def stalkdem_static(n, joint_model, dt_factor, problem, repeats):
     est = estimated_wall(s)
     if est > BUDGET:
         return {"skipped": f"estimated {est:.0f} s > budget {BUDGET:.0f} s"}
-    r, wall, comp = timed(s, repeats)
+    r = stalkdem.simulate(s, progress=False)
     ref = elastica_tip_load(P, LENGTH, EI)[0] if problem == "1a" else \
         cantilever_tip_deflection_linear(P, LENGTH, EI)
     tip = float(r.tip[-1, 2])
-    return {"dt": r.dt, "wall_per_sim_s": wall / RELAX_TIME, "compile_s": comp,
+    # the cost: the undamped stepping of the same scene, timed as the peers time theirs
+    s.simulation.global_damping = 0.0
+    s.simulation.duration = STATIC_TIMED_TIME
+    u, wall, comp = timed(s, repeats)
+    return {"dt": r.dt, "wall_per_sim_s": wall / STATIC_TIMED_TIME, "compile_s": comp,
             "value": tip, "error": abs(tip / ref - 1)}
 
 
@@ -227,21 +233,29 @@ def pareto(points):
     return front
 
 
-def cost_at(front, target):
-    """Cheapest cost on a front reaching error <= target (interpolated log-log between
-    the neighbouring front points); None if the front never reaches it."""
-    if not front or front[-1][1] > target:
-        return None
+def family_cost_at(points, target):
+    """Cost at which one family of settings (one code, joint model and step factor,
+    swept over N, points in N order) reaches error <= target: the first point that
+    does, interpolated log-log from the point before it; None if none does."""
     prev = None
-    for c, e in front:
+    for c, e in points:
+        if not (c and e and math.isfinite(e) and e > 0):
+            continue
         if e <= target:
-            if prev is None:
+            if prev is None or prev[1] <= e:
                 return c
             (c0, e0), (c1, e1) = prev, (c, e)
             f = (math.log(target) - math.log(e0)) / (math.log(e1) - math.log(e0))
             return math.exp(math.log(c0) + f * (math.log(c1) - math.log(c0)))
         prev = (c, e)
     return None
+
+
+def cost_at(families, target):
+    """Cheapest cost over families (lists of (cost, error) in N order) reaching the
+    target error; None if none does."""
+    costs = [c for c in (family_cost_at(f, target) for f in families) if c is not None]
+    return min(costs) if costs else None
 
 
 def observed_order(rows, key="error"):
@@ -332,17 +346,20 @@ def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, e
               "3": "Problem 3: the default cut scene vs the finest setting of the same "
                    "model (error = the largest of peak force, energy per cut, mean "
                    "segment length)"}
-    fronts = {}
+    fronts, families = {}, {}
     for problem in titles:
         for model in models:
-            pts = [(r["wall_per_sim_s"], r.get("error")) for (pb, m, f), rows in ours.items()
-                   if pb == problem and m == model for r in rows.values()
-                   if "skipped" not in r]
-            fronts[("stalkdem " + model, problem)] = pareto(pts)
+            fam = [[(r["wall_per_sim_s"], r.get("error")) for n, r in sorted(rows.items())
+                    if "skipped" not in r]
+                   for (pb, m, f), rows in ours.items() if pb == problem and m == model]
+            families[("stalkdem " + model, problem)] = fam
+            fronts[("stalkdem " + model, problem)] = pareto([p for f in fam for p in f])
         for code in ("YADE", "PyElastica"):
-            pts = [(r["wall_per_sim_s"], r["error"]) for (c, pb, n), r in peers_rows.items()
-                   if c == code and pb == problem and "skipped" not in r]
+            pts = [(r["wall_per_sim_s"], r["error"]) for (c, pb, n), r in
+                   sorted(peers_rows.items()) if c == code and pb == problem
+                   and "skipped" not in r]
             if pts:
+                families[(code, problem)] = [pts]
                 fronts[(code, problem)] = pareto(pts)
     now = datetime.datetime.now().astimezone()
     lines = [f"# Speed against error{' (quick)' if quick else ''}", "",
@@ -358,10 +375,13 @@ def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, e
              ""]
     # headline
     lines += ["## Headline", "",
-              "Wall time per simulated second that stalkdem needs for a given error (its "
-              "Pareto front over all settings, interpolated log-log), and how many times "
-              "slower each peer is at the same error (`n/r`: the peer never reaches it "
-              "in the sweep; a ratio below 1 means stalkdem is slower).", "",
+              "Wall time per simulated second that stalkdem needs for a given error (the "
+              "cheapest of its setting families, each a sweep over N interpolated "
+              "log-log), and how many times slower each peer is at the same error "
+              "(`n/r`: the peer never reaches it in the sweep; a ratio below 1 means "
+              "stalkdem is SLOWER than that peer). For the static problems the error is "
+              "that of the relaxed shape and the wall time that of the undamped stepping "
+              "of the same scene, as for the peers.", "",
               "| problem | error | stalkdem [s] | setting class | YADE / stalkdem | "
               "PyElastica / stalkdem |", "|---|---|---|---|---|---|"]
     headline = {}
@@ -369,7 +389,7 @@ def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, e
         for target in (1e-2, 1e-3):
             best = None
             for model in models:
-                c = cost_at(fronts[("stalkdem " + model, problem)], target)
+                c = cost_at(families[("stalkdem " + model, problem)], target)
                 if c is not None and (best is None or c < best[0]):
                     best = (c, model)
             cells = [problem, f"{target:.1%}", fmt(best[0]) if best else "n/r",
@@ -378,7 +398,7 @@ def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, e
                 if problem == "3":
                     cells.append("(not a peer problem)")
                     continue
-                pc = cost_at(fronts.get((code, problem), []), target)
+                pc = cost_at(families.get((code, problem), []), target)
                 if best is None:
                     cells.append("-" if pc is None else "peer only")
                 elif pc is None:
@@ -407,7 +427,7 @@ def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, e
                         if problem == "3":
                             ratios.append("-")
                             continue
-                        pc = cost_at(fronts.get((code, problem), []), r["error"])
+                        pc = cost_at(families.get((code, problem), []), r["error"])
                         ratios.append("n/r" if pc is None else
                                       (f"{pc / r['wall_per_sim_s']:.3g}"
                                        + (" (slower)" if pc < r["wall_per_sim_s"] else "")))
