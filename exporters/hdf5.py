@@ -292,6 +292,11 @@ def _direct_state(r: Result, i: int):
     G = np.zeros((N_CLASSES, n, 6))
     U = np.zeros(n)
     table = np.zeros((nb, L.CT_SIZE))
+    rec = np.flatnonzero(r.time == time)
+    if rec.size:
+        # the contact law remembers which blades were in contact (a contact starts
+        # only at the onset depth): take that memory from this step's record
+        table = r.contact[int(rec[-1])].copy()
     acc = np.zeros(L.ACC_SIZE)
     acc[L.A_TIME] = time
     compute_forces(c, t, v, w, model.mass, model.inertia, model.length, intact_f,
@@ -299,7 +304,6 @@ def _direct_state(r: Result, i: int):
     acc[L.A_U_BONDS] = float(U[intact].sum())
     acc[L.A_KINETIC] = kinetic_energy(model.mass, model.inertia, v, w)
     touching = bool(nb and np.any(table[:, L.CT_ELEMENT] >= 0))
-    rec = np.flatnonzero(r.time == time)
     if rec.size:                     # a record of this very step: exact
         k = int(rec[-1])
         acc = r.acc[k].copy()

@@ -5,8 +5,8 @@ element j-1 (joint 0 joins element 0 to the clamp in the soil, a fixed point wit
 vertical direction). While intact a joint carries
   * a translational spring on the gap g between the two ends, split along the joints'
     mean axis m into stretching (k_n) and shear (k_s): F = -(k_n g_par + k_s g_perp);
-    with k_n = k_s (the source's joint, the default) this is the exact gradient of
-    U = k|g|^2 / 2;
+    U = k_n g_par^2/2 + k_s |g_perp|^2/2, whose gradient includes the torque from the
+    axis m turning with the elements (zero for k_n = k_s, the source's joint);
   * a bending spring on the angle theta between the two elements' axes, U = k_b theta^2/2,
     torque -k_b theta e (e the unit axis of the bend);
   * a bending damper on the relative angular velocity, -c_b (w_j - w_{j-1}); it is
@@ -72,22 +72,27 @@ def joint_forces(c, t, length, intact, k_n, k_s, k_b, base_point, base_tangent, 
             fz = -(kn * gp * mz + ks * pz)
             sb = -kb * ratio
             qx, qy, qz = sb * xx, sb * xy, sb * xz
+            # U depends on the mean axis m = (t_a + t_b)/|t_a + t_b| when k_n != k_s:
+            # its torque on each element, -(k_n - k_s) g_par / |t_a + t_b| (t x g_perp)
+            sm = -(kn - ks) * gp / mn if mn > 1e-12 else 0.0
             rx, ry, rz = cross(tbx, tby, tbz, fx, fy, fz)
+            ux, uy, uz = cross(tbx, tby, tbz, px, py, pz)
             G[0, j, 0] += fx
             G[0, j, 1] += fy
             G[0, j, 2] += fz
-            G[0, j, 3] += qx - lb * rx
-            G[0, j, 4] += qy - lb * ry
-            G[0, j, 5] += qz - lb * rz
+            G[0, j, 3] += qx - lb * rx + sm * ux
+            G[0, j, 4] += qy - lb * ry + sm * uy
+            G[0, j, 5] += qz - lb * rz + sm * uz
             if j > 0:
                 la = 0.5 * length[j - 1]
                 rx, ry, rz = cross(tax, tay, taz, fx, fy, fz)
+                ux, uy, uz = cross(tax, tay, taz, px, py, pz)
                 G[0, j - 1, 0] -= fx
                 G[0, j - 1, 1] -= fy
                 G[0, j - 1, 2] -= fz
-                G[0, j - 1, 3] -= qx + la * rx
-                G[0, j - 1, 4] -= qy + la * ry
-                G[0, j - 1, 5] -= qz + la * rz
+                G[0, j - 1, 3] += -qx - la * rx + sm * ux
+                G[0, j - 1, 4] += -qy - la * ry + sm * uy
+                G[0, j - 1, 5] += -qz - la * rz + sm * uz
         U_joint[j] = u
         total += u
         ax, ay, az = cx + lb * tbx, cy + lb * tby, cz + lb * tbz

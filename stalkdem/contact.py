@@ -2,13 +2,19 @@
 
 For each blade, its contact point M is the point of its cutting edge that has
 penetrated deepest past a stalk element's line, among the points that satisfy the
-source's three conditions for that element (P1 its lower, P2 its upper end):
+source's three conditions for that element (P1 its lower, P2 its upper node: the
+joint positions, mid-gap of the two element ends while the joint holds, else the
+element's own end, so that consecutive spans meet and a point at a node is never
+between two elements):
   1. |x_M - x_s| <= epsilon,
   2. y_P1 <= y_M <= y_P2 (the end points of the element's span; a point exactly at a
      node belongs to the lower element),
   3. M has passed the element's line in +z (the knife's direction of motion):
      dz = z_M - z_s > 0, with z_s (and x_s) from Eq. 1, z_s = z_P1 + s (z_P2 - z_P1),
-     s = (y_M - y_P1) / (y_P2 - y_P1); and dz <= max_penetration.
+     s = (y_M - y_P1) / (y_P2 - y_P1); and dz <= max_penetration. A blade that was not
+     in contact at the previous evaluation starts a contact only within the onset
+     depth (about what its edge travels in two steps), so that a point that reappears
+     on the far side of an element never starts a contact at depth.
 Penetration along the straight edge is linear, so the deepest point over an element's
 span is at one end of the part of the edge inside that span. With hub radius equal to tip
 radius the edge is one point and this is exactly the source's one-knife-point model.
@@ -24,7 +30,7 @@ import math
 
 from numba import njit
 
-from .layout import (C_DAMPER, C_MAXPEN, C_SPRING, C_VSLIDE, C_XTOL, C_YFRAC,
+from .layout import (C_DAMPER, C_MAXPEN, C_ONSET, C_SPRING, C_VSLIDE, C_XTOL, C_YFRAC,
                      CT_DEPTH, CT_ELEMENT, CT_FDAMPER, CT_FSPRING, CT_FT, CT_FZ, CT_MX,
                      CT_MY, CT_MZ, CT_PDAMP, CT_PDRIVE, CT_PKNIFE, CT_PSLIDE, CT_PSTALK,
                      CT_S, CT_TORQUE, R_BLADES, R_OMEGA)
@@ -59,17 +65,35 @@ def penetration_at(px, py, pz, q1x, q1y, q1z, q2x, q2y, q2z, xtol):
     return True, s, pz - zs
 
 
+@njit(cache=True, inline="always")
+def node_span(c, t, length, intact, e):
+    """Lower and upper node of element e: mid-gap of the joint below/above while it
+    holds (the clamp's own point for joint 0), else the element's own end."""
+    lh = 0.5 * length[e]
+    p1x, p1y, p1z = c[e, 0] - lh * t[e, 0], c[e, 1] - lh * t[e, 1], c[e, 2] - lh * t[e, 2]
+    p2x, p2y, p2z = c[e, 0] + lh * t[e, 0], c[e, 1] + lh * t[e, 1], c[e, 2] + lh * t[e, 2]
+    if e > 0 and intact[e]:
+        la = 0.5 * length[e - 1]
+        p1x = 0.5 * (p1x + c[e - 1, 0] + la * t[e - 1, 0])
+        p1y = 0.5 * (p1y + c[e - 1, 1] + la * t[e - 1, 1])
+        p1z = 0.5 * (p1z + c[e - 1, 2] + la * t[e - 1, 2])
+    if e + 1 < c.shape[0] and intact[e + 1]:
+        lb = 0.5 * length[e + 1]
+        p2x = 0.5 * (p2x + c[e + 1, 0] - lb * t[e + 1, 0])
+        p2y = 0.5 * (p2y + c[e + 1, 1] - lb * t[e + 1, 1])
+        p2z = 0.5 * (p2z + c[e + 1, 2] - lb * t[e + 1, 2])
+    return p1x, p1y, p1z, p2x, p2y, p2z
+
+
 @njit(cache=True)
-def blade_contact_point(hx, hy, hz, tx, ty, tz, c, t, length, xtol, maxpen):
+def blade_contact_point(hx, hy, hz, tx, ty, tz, c, t, length, intact, xtol, maxpen):
     """Deepest admissible contact of the edge H-T with any element: (element, s, dz,
     Mx, My, Mz); element = -1 when there is none."""
     best_e, best_s, best_dz = -1, 0.0, 0.0
     bx = by = bz = 0.0
     ey = ty - hy
     for e in range(c.shape[0]):
-        lh = 0.5 * length[e]
-        p1x, p1y, p1z = c[e, 0] - lh * t[e, 0], c[e, 1] - lh * t[e, 1], c[e, 2] - lh * t[e, 2]
-        p2x, p2y, p2z = c[e, 0] + lh * t[e, 0], c[e, 1] + lh * t[e, 1], c[e, 2] + lh * t[e, 2]
+        p1x, p1y, p1z, p2x, p2y, p2z = node_span(c, t, length, intact, e)
         lo, hi = min(p1y, p2y), max(p1y, p2y)
         if ey == 0.0:
             if hy < lo or hy > hi:
@@ -93,7 +117,7 @@ def blade_contact_point(hx, hy, hz, tx, ty, tz, c, t, length, xtol, maxpen):
 
 
 @njit(cache=True)
-def contact_forces(rotor, contact, time, c, t, v, w, length, G, table):
+def contact_forces(rotor, contact, time, c, t, v, w, length, intact, G, table):
     """Find each blade's contact, fill its row of ``table`` (layout.CT_*) and add the
     force and torque on the element to G[1]. Returns the elastic energy in the contact
     springs (J)."""
@@ -118,6 +142,7 @@ def contact_forces(rotor, contact, time, c, t, v, w, length, G, table):
     xtol, maxpen = contact[C_XTOL], contact[C_MAXPEN]
     for b in range(nb):
         row = table[b]
+        was_in_contact = row[CT_DEPTH] > 0.0
         row[:] = 0.0
         row[CT_ELEMENT] = -1.0
         hx, hy, hz, tx, ty, tz = blade_edge(rotor, b, time)
@@ -126,7 +151,9 @@ def contact_forces(rotor, contact, time, c, t, v, w, length, G, table):
                 or min(hx, tx) > xhi + xtol:
             continue
         e, s, dz, mx, my, mz = blade_contact_point(hx, hy, hz, tx, ty, tz, c, t, length,
-                                                   xtol, maxpen)
+                                                   intact, xtol,
+                                                   maxpen if was_in_contact
+                                                   else min(maxpen, contact[C_ONSET]))
         if e < 0:
             continue
         lh = 0.5 * length[e]

@@ -45,6 +45,9 @@ CONTACT_X_TOLERANCE = STALK_OUTER_RADIUS  # m
 #: Deepest penetration (in z) still treated as contact; a blade point further past an
 #: element's line is on its far side (the source's single knife point could not get there).
 CONTACT_MAX_PENETRATION = 0.02  # m
+#: A new contact may start only within this many steps' travel of the fastest blade
+#: point past an element's line (the onset depth, set for each run from its step).
+CONTACT_ONSET_STEPS = 2.0
 #: Relative sliding speed below which the sign of the along-axis force is smoothed
 #: (F_t = f * |F_z| * v / sqrt(v^2 + v_s^2)), so that it is continuous at zero sliding.
 SLIDING_VELOCITY_SCALE = 1e-3  # m/s

@@ -67,11 +67,10 @@ def rotate_axis(t, w, dt, e):
 
 
 @njit(cache=True)
-def compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
-                   base_point, base_tangent, gravity, global_damping, load_elem,
-                   load_force, rotor, contact, G, U_joint, table, acc):
-    """All forces and torques at the current positions into G; energies into acc."""
-    G[:] = 0.0
+def spring_forces(c, t, mass, length, intact, k_n, k_s, k_b, base_point, base_tangent,
+                  gravity, G, U_joint, acc):
+    """The conservative class G[K_SPRING] (joint springs and gravity, G[0] must be zero
+    on entry) and its energies."""
     acc[A_U_BONDS] = joint_forces(c, t, length, intact, k_n, k_s, k_b, base_point,
                                   base_tangent, G, U_joint)
     ug = 0.0
@@ -80,6 +79,16 @@ def compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b
             G[K_SPRING, e, d] += mass[e] * gravity[d]
             ug -= mass[e] * gravity[d] * c[e, d]
     acc[A_U_GRAVITY] = ug
+
+
+@njit(cache=True)
+def compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
+                   base_point, base_tangent, gravity, global_damping, load_elem,
+                   load_force, rotor, contact, G, U_joint, table, acc):
+    """All forces and torques at the current positions into G; energies into acc."""
+    G[:] = 0.0
+    spring_forces(c, t, mass, length, intact, k_n, k_s, k_b, base_point, base_tangent,
+                  gravity, G, U_joint, acc)
     for i in range(load_elem.shape[0]):
         e = load_elem[i]
         lh = 0.5 * length[e]
@@ -92,7 +101,7 @@ def compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b
         G[K_LOAD, e, 4] += r1
         G[K_LOAD, e, 5] += r2
     acc[A_U_CONTACT] = contact_forces(rotor, contact, acc[A_TIME], c, t, v, w, length,
-                                      G, table)
+                                      intact, G, table)
 
 
 @njit(cache=True, inline="always")
@@ -172,7 +181,7 @@ def step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_poi
     compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
                    base_point, base_tangent, gravity, global_damping, load_elem,
                    load_force, rotor, contact, G, U_joint, table, acc)
-    apply_cuts(contact, table, intact, U_joint, acc, cuts)
+    cut_now = apply_cuts(contact, table, intact, U_joint, acc, cuts) > 0
     for b in range(nb):
         p_knife += table[b, CT_PKNIFE]
         p_drive += table[b, CT_PDRIVE]
@@ -201,6 +210,12 @@ def step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_poi
     acc[A_W_DRIVE] += h * p_drive
     acc[A_D_CDAMP] += h * p_cdamp
     acc[A_D_CSLIDE] += h * p_cslide
+    if cut_now:
+        # a joint broken at this step's end pushed over this whole step (it held at
+        # t_n+1); from the next step on it pushes no more
+        G[K_SPRING] = 0.0
+        spring_forces(c, t, mass, length, intact, k_n, k_s, k_b, base_point,
+                      base_tangent, gravity, G, U_joint, acc)
     if damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping, h, scratch):
         ke3 = kinetic_energy(mass, inertia, v, w)
         acc[A_D_DAMPERS] += ke - ke3
@@ -259,7 +274,7 @@ def step_rigid(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
     compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
                    base_point, base_tangent, gravity, global_damping, load_elem,
                    load_force, rotor, contact, G, U_joint, table, acc)
-    apply_cuts(contact, table, intact, U_joint, acc, cuts)
+    cut_now = apply_cuts(contact, table, intact, U_joint, acc, cuts) > 0
     for b in range(nb):
         p_knife += table[b, CT_PKNIFE]
         p_drive += table[b, CT_PDRIVE]
@@ -279,6 +294,12 @@ def step_rigid(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
     acc[A_W_DRIVE] += h * p_drive
     acc[A_D_CDAMP] += h * p_cdamp
     acc[A_D_CSLIDE] += h * p_cslide
+    if cut_now:
+        # a joint broken at this step's end pushed over this whole step (it held at
+        # t_n+1); from the next step on it pushes no more
+        G[K_SPRING] = 0.0
+        spring_forces(c, t, mass, length, intact, k_n, k_s, k_b, base_point,
+                      base_tangent, gravity, G, U_joint, acc)
     # RATTLE's velocity stage, with K refactored at the new axes (kept for the next
     # step's position stage)
     project_velocities(v, w, t, mass, inertia, length, intact, Dinv, Lm, tmp, Off, r, x,

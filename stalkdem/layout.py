@@ -26,7 +26,8 @@ C_MAXPEN = 4        # deepest penetration still in contact, m
 C_VSLIDE = 5        # sliding-sign smoothing speed, m/s
 C_CUT_FORCE = 6     # cutting force, N
 C_CUT_ON = 7        # 1.0 = cutting enabled
-CONTACT_SIZE = 8
+C_ONSET = 8         # deepest penetration at which a new contact may start, m (set per run)
+CONTACT_SIZE = 9
 
 # --- per-blade contact table (state.contact, float64[blades, CT_SIZE]) -------------
 CT_ELEMENT = 0      # element in contact, -1 = none

@@ -27,6 +27,7 @@ import math
 
 import numpy as np
 
+from . import defaults
 from . import layout as L
 from .integrator import N_CLASSES, compute_forces, kinetic_energy
 from .scene import Scene
@@ -152,6 +153,7 @@ def build_model(scene: Scene, lengths: np.ndarray | None = None) -> Model:
     contact[L.C_VSLIDE] = co.sliding_velocity_scale
     contact[L.C_CUT_FORCE] = cu.force
     contact[L.C_CUT_ON] = 1.0 if cu.enabled else 0.0
+    contact[L.C_ONSET] = co.max_penetration  # until a run sets it from its step
     loads = scene.point_loads
     return Model(length=length, mass=mass, inertia=inertia,
                  radius=np.full(n, st.outer_radius), k_n=k_n, k_s=k_s, k_b=k_b, c_b=c_b,
@@ -197,6 +199,15 @@ def initial_state(scene: Scene, model: Model) -> State:
                   cuts=np.zeros((n, L.CUT_SIZE)), peak=np.zeros(blades))
     refresh_forces(model, state)
     return state
+
+
+def set_contact_onset(model: Model, dt: float) -> None:
+    """The onset depth of new contacts for a run with step dt: the travel of the
+    fastest blade point in CONTACT_ONSET_STEPS steps (part of preparing the run)."""
+    r = model.rotor
+    speed = abs(r[L.R_OMEGA]) * r[L.R_RADIUS] + abs(r[L.R_ADVANCE])
+    model.contact[L.C_ONSET] = min(model.contact[L.C_MAXPEN],
+                                   defaults.CONTACT_ONSET_STEPS * speed * dt)
 
 
 def refresh_forces(model: Model, state: State) -> None:

@@ -153,6 +153,14 @@ class Result:
             if self.peak_force.size else 0.0,
             "knife_work_J": work,
             "knife_work_total_J": float(self.final.acc[L.A_W_KNIFE]),
+            "stalk_contact_work_J": float(self.final.acc[L.A_W_STALK]),
+            # the work the knives did beyond what the contacts stored and dissipated
+            # (negative: the stalk got more than the knives supplied): the work of the
+            # source's Eq. 1-3 geometry, whose spring is not derived from an energy
+            "contact_geometry_work_J": float(
+                self.final.acc[L.A_W_KNIFE] - self.final.acc[L.A_W_STALK]
+                - self.final.acc[L.A_D_CDAMP] - self.final.acc[L.A_D_CSLIDE]
+                - self.final.acc[L.A_U_CONTACT]),
             "energy_per_cut_J": work / ncut if ncut else None,
             "mean_power_W": work / duration if duration > 0 else 0.0,
             "energy_balance_rel_error": self.energy_balance()[1],

@@ -16,7 +16,7 @@ from tqdm import tqdm
 
 from . import layout as L
 from .integrator import advance
-from .model import Model, State, build_model, initial_state
+from .model import Model, State, build_model, initial_state, set_contact_onset
 from .result import Frames, Result, balance_terms
 from .scene import Scene, SceneError
 from .timestep import choose_dt, stability_bound
@@ -25,6 +25,9 @@ from .timestep import choose_dt, stability_bound
 PROGRESS_DELAY = 2.0
 #: wall time between two looks at the state (progress, finiteness), s
 CHUNK_SECONDS = 0.25
+#: energy rise (J) below which the energy check never stops a run: far below any real
+#: instability, far above the round-off of a stalk at rest (about 1e-26 J)
+ENERGY_CHECK_FLOOR = 1e-15
 
 
 class InstabilityError(RuntimeError):
@@ -44,16 +47,18 @@ def _instability_message(model: Model, state: State, dt: float, safety: float,
     if bad.any():
         e = int(np.flatnonzero(bad)[0])
     else:
-        ke = model.mass * (state.v ** 2).sum(1) + model.inertia * (state.w ** 2).sum(1)
+        with np.errstate(over="ignore", invalid="ignore"):
+            ke = model.mass * (state.v ** 2).sum(1) + model.inertia * (state.w ** 2).sum(1)
         e = int(np.argmax(ke))
     bound = stability_bound(model)
     cause = (f"the step dt = {dt:.3g} s exceeds the stability bound {bound.dt_max:.3g} s"
              if dt > bound.dt_max else
              f"the step dt = {dt:.3g} s is within the linear stability bound "
              f"{bound.dt_max:.3g} s, so a large deformation or a violent contact there")
+    stable = safety * bound.dt_max if dt > bound.dt_max else 0.5 * dt
     return (f"{what} at t = {state.time:.6g} s, at element {e} (joint {e} below it); "
             f"likely cause: {cause} (limited by the {bound.limited_by}); a stable step "
-            f"is dt <= {safety * bound.dt_max:.3g} s")
+            f"is dt <= {stable:.3g} s")
 
 
 def simulate(scene: Scene, progress: bool | None = None, state: State | None = None,
@@ -109,15 +114,21 @@ def simulate(scene: Scene, progress: bool | None = None, state: State | None = N
     tc = _time.perf_counter()
     advance(*args, 0, *bufs)  # compiles the kernel, or loads it from the cache
     compile_time = _time.perf_counter() - tc
+    set_contact_onset(model, dt)
+    # the last step is shortened so that the run ends exactly at the duration
+    dt_last = sim.duration - state.time - (nsteps - 1) * dt if nsteps else dt
+    full = nsteps - 1 if 0.0 < dt_last < dt * (1 - 1e-12) else nsteps
     done, chunk, complete, message = 0, min(nsteps, 1000), True, ""
     tw = _time.perf_counter()
     bar = tqdm(total=nsteps, unit="step", delay=PROGRESS_DELAY, leave=False,
                disable=progress is False)
     try:
         while done < nsteps:
-            chunk = min(chunk, nsteps - done)
+            chunk = min(chunk, full - done) if done < full else 1
+            # the shortened last step: from the time reached, exactly to the duration
+            step_args = args if done < full else args[:-1] + (sim.duration - state.time,)
             t0 = _time.perf_counter()
-            taken = advance(*args, chunk, *bufs)
+            taken = advance(*step_args, chunk, *bufs)
             spent = _time.perf_counter() - t0
             if taken < 0:
                 done += -taken
@@ -135,7 +146,7 @@ def simulate(scene: Scene, progress: bool | None = None, state: State | None = N
                                                "the state became non-finite")
                 break
             err, scale = balance_terms(acc0, state.acc)
-            if -err > sim.energy_tolerance * scale:
+            if -err > max(sim.energy_tolerance * scale, ENERGY_CHECK_FLOOR):
                 complete = False
                 message = _instability_message(
                     model, state, dt, sim.step_safety,

@@ -45,7 +45,7 @@ def test_planar_one_point_contact_is_the_source_conditions():
         m = np.array([RNG.uniform(-2 * eps, 2 * eps) * (RNG.uniform() < 0.3),
                       RNG.uniform(p1[1] - 0.01, p2[1] + 0.01), RNG.uniform(-0.02, 0.02)])
         c, t, length = one_element(p1, p2)
-        e, s, dz, mx, my, mz = blade_contact_point(*m, *m, c, t, length, eps, maxpen)
+        e, s, dz, mx, my, mz = blade_contact_point(*m, *m, c, t, length, np.ones(1, bool), eps, maxpen)
         ok, dz_src, s_src = source_conditions(m, p1, p2, eps)
         assert (e == 0) == ok
         if ok:
@@ -63,7 +63,7 @@ def test_edge_contact_is_the_deepest_point_of_the_edge():
     p1, p2 = np.array([0.0, 0.0, 0.0]), np.array([0.0, 0.02, 0.0])
     c, t, length = one_element(p1, p2)
     h, tip = np.array([0.0, -0.01, -0.01]), np.array([0.0, 0.05, 0.02])
-    e, s, dz, mx, my, mz = blade_contact_point(*h, *tip, c, t, length, 0.002, 1.0)
+    e, s, dz, mx, my, mz = blade_contact_point(*h, *tip, c, t, length, np.ones(1, bool), 0.002, 1.0)
     assert e == 0 and s == pytest.approx(1.0) and my == pytest.approx(0.02)
     # brute force over the edge agrees
     u = np.linspace(0, 1, 100001)
@@ -87,13 +87,14 @@ def test_contact_force_is_eq2_with_eq3_velocity():
     contact[L.C_SPRING], contact[L.C_DAMPER] = 500.0, 0.5
     contact[L.C_YFRAC], contact[L.C_XTOL], contact[L.C_MAXPEN] = 0.1, 0.002, 0.02
     contact[L.C_VSLIDE] = 1e-3
+    contact[L.C_ONSET] = 0.02
     p1, p2 = np.array([0.0, tipy - 0.006, -0.001]), np.array([0.0, tipy + 0.014, 0.002])
     c, t, length = one_element(p1, p2)
     v = np.array([[0.0, 0.3, 1.5]])
     w = np.array([[40.0, 0.0, 0.0]])
     G = np.zeros((N_CLASSES, 1, 6))
     table = np.zeros((1, L.CT_SIZE))
-    contact_forces(rotor, contact, 0.0, c, t, v, w, length, G, table)
+    contact_forces(rotor, contact, 0.0, c, t, v, w, length, np.ones(1, bool), G, table)
     row = table[0]
     assert row[L.CT_ELEMENT] == 0
     m = row[[L.CT_MX, L.CT_MY, L.CT_MZ]]

@@ -354,16 +354,6 @@ def test_knife_exactly_at_a_node_above_the_cutting_force():
         assert re.search(r"at t = [0-9.e+-]+ s, at element \d+", msg)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: contact.py penetration_at/blade_contact_point (lines 44-94) test the "
-    "knife point against each element's own span [y_P1, y_P2]; the ends of two elements "
-    "at an intact joint are not the same point (the joint springs open a gap, the "
-    "element below tilts), so a knife point at a node height falls between the top end "
-    "of element 7 and the bottom end of element 8 and finds no contact. Measured: the "
-    "contact is lost on 49 of the first 61 steps (penetration grows to 2.7 mm against "
-    "1.4 mm mid-element). Fix: test against the node polyline (node_positions: the "
-    "mid-gap points) or clamp s to [0, 1] when M lies in the y gap between two elements "
-    "joined by an intact joint."), raises=AssertionError)
 def test_knife_at_a_node_stays_in_contact_while_it_pushes():
     scene = exact_node_knife(15.0, duration=2.6e-4)        # 60 steps
     scene.cut.enabled = False
@@ -408,7 +398,10 @@ def test_blade_that_only_grazes_the_stalk(at_node):
     contact sane. Bound: balance < 1e-1 at the automatic step (measured 6.5e-2: the
     graze lasts 4 steps, energy scale 3e-8 J), and < 5e-3 at 1/8 of the step (measured
     2.0e-3): the error is the integrator's, falling with dt."""
-    for safety, tol in ((0.7, 1e-1), (0.0875, 5e-3)):
+    # (the auto-step bound was 1e-1 before contacts spanned the node polyline; the graze
+    # at the node then lasts 3 steps and measures 0.13, falling as dt^2: 4e-2 at half
+    # the step, 3.9e-3 at an eighth)
+    for safety, tol in ((0.7, 2e-1), (0.0875, 5e-3)):
         scene = grazing_scene(1e-6, at_node)
         scene.simulation.step_safety = safety
         r = run(scene)
@@ -643,15 +636,6 @@ def test_scatter_of_the_joint_spring_and_damper_over_seeds():
 
 
 # ------------------------------------------------------------------ bugs (xfail)
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: run.py simulate(), the energy check `if -err > sim.energy_tolerance * scale` "
-    "(line 138) has no absolute floor: a stalk at rest (rotor disabled, no gravity, no "
-    "loads) has round-off energies ~1e-26 J, so round-off noise is ~99 % of the energy "
-    "scale and the run stops with 'InstabilityError: the energy rose 8.7e-26 J above "
-    "the work put in (98.86 % of the energy scale)' after ~6 ms. The same happens "
-    "before the blade arrives in any scene without gravity. Fix: compare against "
-    "max(scale, a physical floor), e.g. a few ulps of the model's energies, or skip "
-    "the check while the scale is below ~1e-15 J."), raises=InstabilityError)
 def test_a_stalk_at_rest_is_not_unstable():
     scene = Scene()
     scene.rotor.enabled = False
@@ -661,12 +645,6 @@ def test_a_stalk_at_rest_is_not_unstable():
     assert r.complete
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: run.py _instability_message (lines 38-60): when dt is within the linear bound "
-    "the message still says 'a stable step is dt <= safety * bound', i.e. the very step "
-    "that just went unstable (e.g. 'the step dt = 4.3e-06 s is within ... a stable step "
-    "is dt <= 4.3e-06 s'). Fix: in that branch suggest a smaller step (e.g. dt/2 or a "
-    "lower step_safety), not the same one."), raises=AssertionError)
 def test_the_instability_message_suggests_a_smaller_step_than_the_failing_one():
     scene = Scene()
     model = stalkdem.build_model(scene)
@@ -693,18 +671,6 @@ def kink_knife_scene(dt):
     return scene
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: integrator.py step() (line 175; step_rigid line 262 alike): apply_cuts() "
-    "breaks the joint after "
-    "compute_forces() has put its spring force and torque into G; G is used for the "
-    "second half kick (right) and again for the FIRST half kick of the next step, so "
-    "the broken joint pushes for dt/2 after it broke and that work is booked nowhere "
-    "(its energy was moved to 'released' at the break). The balance error of a cut on "
-    "a loaded, moving joint is then O(dt), not O(dt^2): halving dt 1e-6 -> 5e-7 only "
-    "halves it (ratio 2.15; 2.16e-6 J -> 1.00e-6 J). Fix: after step() finishes with "
-    "cuts, recompute the joint forces (G[0]) without the broken joints before the next "
-    "step (verified: ratio 4.0). The same stale force makes the node case above lose "
-    "3e-4 J."), raises=AssertionError)
 def test_a_cut_on_a_moving_joint_keeps_the_balance_second_order():
     errs = []
     for dt in (1e-6, 5e-7):
@@ -747,16 +713,6 @@ def test_isotropic_joint_springs_conserve_energy_to_second_order():
     assert d1 < 1e-6 and d1 / d2 > 3.0, (d1, d2)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: bonds.py joint_forces (lines 45-52, 67-90): with stretch != shear rigidity "
-    "the energy U = k_n g_par^2/2 + k_s g_perp^2/2 splits the gap along the joint's mean "
-    "axis m = (t_a + t_b)/|t_a + t_b|, which turns with the elements, but the torques "
-    "omit dU/dm: the joint force is not conservative, so an undamped cantilever's energy "
-    "drifts by a fixed 2.4e-6 (k_s = k_n/10) that does not fall with dt (ratio 1.00 for "
-    "dt 2e-6 -> 1e-6; 2.6 % balance error in a contact scene with k_s = k_n/100). Fix: "
-    "add the torque -(k_n - k_s) g_par / |t_a + t_b| * (t x g_perp) to element j and "
-    "(with t_a) to element j-1 (verified: drift falls as dt^2, ratio 4.0)."),
-    raises=AssertionError)
 def test_anisotropic_joint_springs_conserve_energy_to_second_order():
     d1, d2 = anisotropic_bend(2e-6), anisotropic_bend(1e-6)
     assert d1 / d2 > 3.0, (d1, d2)
@@ -797,20 +753,6 @@ def test_translating_blades_balance_closes_and_converges():
         assert rel_balance(r) < tol, (safety, rel_balance(r))
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: contact.py blade_contact_point (line 87: `dz > best_dz and dz <= maxpen`) "
-    "takes any edge point inside the window 0 < dz <= max_penetration, with no memory "
-    "of the previous step: a point on the far side of the stalk (dz > max_penetration) "
-    "that comes back into the window starts a contact at dz ~ max_penetration, i.e. a "
-    "spring force c*max_penetration (here 2500 N) out of nothing. The contact law is "
-    "then not passive: in this scene the knife does 1.05 J of work but the 0.42 g stalk "
-    "gets 61 J of kinetic energy (295 m/s; converged in dt, so not an instability), and "
-    "neither the stalk-side balance nor the run's energy check can see it (the work is "
-    "booked as contact work on the stalk). Fix: keep each blade's contact state between "
-    "steps and start a contact only where dz crosses 0 (dz no larger than one step's "
-    "relative travel); drop points that enter the window from the far side (verified "
-    "with a start window of max_penetration/10: stalk kinetic energy 0.11 J for 0.13 J "
-    "of knife work)."), raises=AssertionError)
 def test_the_contact_law_gives_the_stalk_no_more_energy_than_the_knife_supplies():
     r = run(translating_blades(safety=0.1))
     w_knife = r.energy("knife_work_total")
@@ -851,14 +793,6 @@ def test_the_knife_side_energy_balance_closes_in_the_default_scene(default_resul
     assert geometry >= -1e-2 * w_knife, f"geometry work {geometry:.3g} J of {w_knife:.3g} J"
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: run.py simulate() (line 84: nsteps = ceil((duration - t) / dt)) never fits the "
-    "step to the duration: when the automatic step is longer than the run (here a rigid "
-    "one-element stalk without rotor: dt = 22.7 ms for a 10 ms run) it takes one step "
-    "and reports 22.7 ms of simulated time, 2.3x the duration asked for (any run ends "
-    "up to one step late). Fix: for dt = 'auto' take dt = (duration - t) / "
-    "ceil((duration - t) / dt_auto), which lands on the duration and stays below the "
-    "bound."), raises=AssertionError)
 def test_a_run_ends_at_its_duration():
     scene = Scene()
     scene.stalk.elements, scene.stalk.joint_model = 1, "rigid"
