@@ -106,8 +106,8 @@ def compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b
 
 @njit(cache=True, inline="always")
 def _kick_element(G, mass, inertia, t, v, w, h, e):
-    """Half kick of element e; returns the powers of the contact and load forces with
-    the velocities after the kick."""
+    """Half kick of element e by h (h = 0: none); returns the powers of the contact
+    and load forces with the velocities after the kick."""
     fx = G[0, e, 0] + G[1, e, 0] + G[2, e, 0]
     fy = G[0, e, 1] + G[1, e, 1] + G[2, e, 1]
     fz = G[0, e, 2] + G[1, e, 2] + G[2, e, 2]
@@ -132,6 +132,31 @@ def _kick_element(G, mass, inertia, t, v, w, h, e):
         + G[K_LOAD, e, 2] * v[e, 2] + G[K_LOAD, e, 3] * w[e, 0] \
         + G[K_LOAD, e, 4] * w[e, 1] + G[K_LOAD, e, 5] * w[e, 2]
     return pc, pl
+
+
+@njit(cache=True, inline="always")
+def _drift_element(c, t, v, w, dt, e):
+    """Drift of element e: c += v dt, t rotated by w dt, w kept perpendicular to t."""
+    c[e, 0] += dt * v[e, 0]
+    c[e, 1] += dt * v[e, 1]
+    c[e, 2] += dt * v[e, 2]
+    rotate_axis(t, w, dt, e)
+    wt = w[e, 0] * t[e, 0] + w[e, 1] * t[e, 1] + w[e, 2] * t[e, 2]
+    w[e, 0] -= wt * t[e, 0]
+    w[e, 1] -= wt * t[e, 1]
+    w[e, 2] -= wt * t[e, 2]
+
+
+@njit(cache=True, inline="always")
+def _table_powers(table):
+    """Knife, drive, contact-damper and sliding powers summed over the blades."""
+    p_knife = p_drive = p_cdamp = p_cslide = 0.0
+    for b in range(table.shape[0]):
+        p_knife += table[b, CT_PKNIFE]
+        p_drive += table[b, CT_PDRIVE]
+        p_cdamp += table[b, CT_PDAMP]
+        p_cslide += table[b, CT_PSLIDE]
+    return p_knife, p_drive, p_cdamp, p_cslide
 
 
 @njit(cache=True)
@@ -162,43 +187,20 @@ def step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_poi
         pc, pl = _kick_element(G, mass, inertia, t, v, w, h, e)
         p_stalk += pc
         p_load += pl
-        c[e, 0] += dt * v[e, 0]
-        c[e, 1] += dt * v[e, 1]
-        c[e, 2] += dt * v[e, 2]
-        rotate_axis(t, w, dt, e)
-        wt = w[e, 0] * t[e, 0] + w[e, 1] * t[e, 1] + w[e, 2] * t[e, 2]
-        w[e, 0] -= wt * t[e, 0]
-        w[e, 1] -= wt * t[e, 1]
-        w[e, 2] -= wt * t[e, 2]
-    nb = table.shape[0]
-    p_knife = p_drive = p_cdamp = p_cslide = 0.0
-    for b in range(nb):
-        p_knife += table[b, CT_PKNIFE]
-        p_drive += table[b, CT_PDRIVE]
-        p_cdamp += table[b, CT_PDAMP]
-        p_cslide += table[b, CT_PSLIDE]
+        _drift_element(c, t, v, w, dt, e)
+    p_knife, p_drive, p_cdamp, p_cslide = _table_powers(table)
     acc[A_TIME] += dt
     compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
                    base_point, base_tangent, gravity, global_damping, load_elem,
                    load_force, rotor, contact, G, U_joint, table, acc)
     cut_now = apply_cuts(contact, table, intact, U_joint, acc, cuts) > 0
-    for b in range(nb):
-        p_knife += table[b, CT_PKNIFE]
-        p_drive += table[b, CT_PDRIVE]
-        p_cdamp += table[b, CT_PDAMP]
-        p_cslide += table[b, CT_PSLIDE]
-        f = abs(table[b, CT_FZ])
-        if f > peak[b]:
-            peak[b] = f
+    q_knife, q_drive, q_cdamp, q_cslide = _table_powers(table)
+    for b in range(table.shape[0]):
+        peak[b] = max(peak[b], abs(table[b, CT_FZ]))
     # kick with the new forces; their powers with the same half-step velocities
     ke = 0.0
     for e in range(n):
-        pc = G[K_CONTACT, e, 0] * v[e, 0] + G[K_CONTACT, e, 1] * v[e, 1] \
-            + G[K_CONTACT, e, 2] * v[e, 2] + G[K_CONTACT, e, 3] * w[e, 0] \
-            + G[K_CONTACT, e, 4] * w[e, 1] + G[K_CONTACT, e, 5] * w[e, 2]
-        pl = G[K_LOAD, e, 0] * v[e, 0] + G[K_LOAD, e, 1] * v[e, 1] \
-            + G[K_LOAD, e, 2] * v[e, 2] + G[K_LOAD, e, 3] * w[e, 0] \
-            + G[K_LOAD, e, 4] * w[e, 1] + G[K_LOAD, e, 5] * w[e, 2]
+        pc, pl = _kick_element(G, mass, inertia, t, v, w, 0.0, e)
         p_stalk += pc
         p_load += pl
         _kick_element(G, mass, inertia, t, v, w, h, e)
@@ -206,10 +208,10 @@ def step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_poi
             + 0.5 * inertia[e] * (w[e, 0] ** 2 + w[e, 1] ** 2 + w[e, 2] ** 2)
     acc[A_W_LOADS] += h * p_load
     acc[A_W_STALK] += h * p_stalk
-    acc[A_W_KNIFE] += h * p_knife
-    acc[A_W_DRIVE] += h * p_drive
-    acc[A_D_CDAMP] += h * p_cdamp
-    acc[A_D_CSLIDE] += h * p_cslide
+    acc[A_W_KNIFE] += h * (p_knife + q_knife)
+    acc[A_W_DRIVE] += h * (p_drive + q_drive)
+    acc[A_D_CDAMP] += h * (p_cdamp + q_cdamp)
+    acc[A_D_CSLIDE] += h * (p_cslide + q_cslide)
     if cut_now:
         # a joint broken at this step's end pushed over this whole step (it held at
         # t_n+1); from the next step on it pushes no more
@@ -249,40 +251,19 @@ def step_rigid(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
         return False
     p_stalk = p_load = 0.0
     for e in range(n):
-        p_stalk += G[K_CONTACT, e, 0] * v[e, 0] + G[K_CONTACT, e, 1] * v[e, 1] \
-            + G[K_CONTACT, e, 2] * v[e, 2] + G[K_CONTACT, e, 3] * w[e, 0] \
-            + G[K_CONTACT, e, 4] * w[e, 1] + G[K_CONTACT, e, 5] * w[e, 2]
-        p_load += G[K_LOAD, e, 0] * v[e, 0] + G[K_LOAD, e, 1] * v[e, 1] \
-            + G[K_LOAD, e, 2] * v[e, 2] + G[K_LOAD, e, 3] * w[e, 0] \
-            + G[K_LOAD, e, 4] * w[e, 1] + G[K_LOAD, e, 5] * w[e, 2]
-        c[e, 0] += dt * v[e, 0]
-        c[e, 1] += dt * v[e, 1]
-        c[e, 2] += dt * v[e, 2]
-        rotate_axis(t, w, dt, e)
-        wt = w[e, 0] * t[e, 0] + w[e, 1] * t[e, 1] + w[e, 2] * t[e, 2]
-        w[e, 0] -= wt * t[e, 0]
-        w[e, 1] -= wt * t[e, 1]
-        w[e, 2] -= wt * t[e, 2]
-    nb = table.shape[0]
-    p_knife = p_drive = p_cdamp = p_cslide = 0.0
-    for b in range(nb):
-        p_knife += table[b, CT_PKNIFE]
-        p_drive += table[b, CT_PDRIVE]
-        p_cdamp += table[b, CT_PDAMP]
-        p_cslide += table[b, CT_PSLIDE]
+        pc, pl = _kick_element(G, mass, inertia, t, v, w, 0.0, e)
+        p_stalk += pc
+        p_load += pl
+        _drift_element(c, t, v, w, dt, e)
+    p_knife, p_drive, p_cdamp, p_cslide = _table_powers(table)
     acc[A_TIME] += dt
     compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
                    base_point, base_tangent, gravity, global_damping, load_elem,
                    load_force, rotor, contact, G, U_joint, table, acc)
     cut_now = apply_cuts(contact, table, intact, U_joint, acc, cuts) > 0
-    for b in range(nb):
-        p_knife += table[b, CT_PKNIFE]
-        p_drive += table[b, CT_PDRIVE]
-        p_cdamp += table[b, CT_PDAMP]
-        p_cslide += table[b, CT_PSLIDE]
-        f = abs(table[b, CT_FZ])
-        if f > peak[b]:
-            peak[b] = f
+    q_knife, q_drive, q_cdamp, q_cslide = _table_powers(table)
+    for b in range(table.shape[0]):
+        peak[b] = max(peak[b], abs(table[b, CT_FZ]))
     for e in range(n):
         pc, pl = _kick_element(G, mass, inertia, t, v, w, 0.0, e)
         p_stalk += pc
@@ -290,10 +271,10 @@ def step_rigid(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
         _kick_element(G, mass, inertia, t, v, w, h, e)
     acc[A_W_LOADS] += h * p_load
     acc[A_W_STALK] += h * p_stalk
-    acc[A_W_KNIFE] += h * p_knife
-    acc[A_W_DRIVE] += h * p_drive
-    acc[A_D_CDAMP] += h * p_cdamp
-    acc[A_D_CSLIDE] += h * p_cslide
+    acc[A_W_KNIFE] += h * (p_knife + q_knife)
+    acc[A_W_DRIVE] += h * (p_drive + q_drive)
+    acc[A_D_CDAMP] += h * (p_cdamp + q_cdamp)
+    acc[A_D_CSLIDE] += h * (p_cslide + q_cslide)
     if cut_now:
         # a joint broken at this step's end pushed over this whole step (it held at
         # t_n+1); from the next step on it pushes no more
