@@ -75,3 +75,16 @@ def test_export_from_a_saved_run(run_dir, tmp_path):
                    str(tmp_path / "x"))
     assert bad.returncode == 2 and "abaqus" in bad.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_unstable_run_exits_3_and_keeps_what_was_recorded(tmp_path):
+    scene = tmp_path / "unstable.toml"
+    scene.write_text("[simulation]\ndt = 1e-4\nallow_unstable = true\nduration = 0.01\n")
+    out = tmp_path / "out"
+    p = stalkdem("run", str(scene), "-o", str(out))
+    assert p.returncode == 3, p.stderr
+    assert "at t =" in p.stderr and "element" in p.stderr and "stable step" in p.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["complete"] is False
+    assert "non-finite" in s["message"] or "energy rose" in s["message"]
+    assert (out / "result.h5").is_file() and (out / "contact_force.png").is_file()
