@@ -132,8 +132,9 @@ def main(argv=None):
         lines += ["", "Rigid against stiff springs: peak force "
                   f"{b['peak_contact_force_N'] / a['peak_contact_force_N'] - 1:+.2%}, "
                   f"energy per cut {b['energy_per_cut_J'] / a['energy_per_cut_J'] - 1:+.2%}"
-                  "; the springs' own compliance (1/k per joint) is what the rigid joints "
-                  "leave out."]
+                  "; most of it is the rigid run's larger step, which resolves the blade "
+                  "contact less finely (compare the energy balance column), the rest the "
+                  "joint springs' own compliance."]
     (out / "stiff_axial.md").write_text("\n".join(lines) + "\n")
     print(f"written {out / 'stiff_axial.md'}")
 
