@@ -23,7 +23,6 @@ At l_e = reference_element_length an interior joint has exactly the source's con
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 

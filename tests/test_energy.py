@@ -1,9 +1,7 @@
 """Energy: the balance of the default scene closes, and free vibration conserves."""
 import numpy as np
-import pytest
 
 import stalkdem
-from stalkdem import Scene
 from conftest import bending_scene
 
 #: stated tolerance of the default scene's energy balance (relative to the energy scale)

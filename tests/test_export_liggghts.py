@@ -95,7 +95,7 @@ def test_handoff_errors():
     bad = copy.deepcopy(default_run())
     seg = bad.segments[1]
     bad.final.v[seg.first, 2] = np.nan
-    with pytest.raises(ExportError, match=f"segment 1 .*non-finite"):
+    with pytest.raises(ExportError, match="segment 1 .*non-finite"):
         handoff.at_end(bad)
     with pytest.raises(ExportError, match="plane"):
         handoff.stream(default_run(), float("nan"))

@@ -108,7 +108,6 @@ def _freefree_scene(duration, elements=15, amplitude=1e-3):
     s.broken_joints = [0]
     s.simulation.duration = duration
     s.simulation.frame_interval = 1e-4
-    L = s.stalk.length
     bl = 4.730040744862704                     # free-free beta*L, mode 1
     sig = (math.cosh(bl) - math.cos(bl)) / (math.sinh(bl) - math.sin(bl))
     u = bl * np.linspace(0.0, 1.0, elements + 1)
