@@ -24,7 +24,7 @@ from .vec import cross, dot
 SMALL_ANGLE_SINE = 0.05
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def joint_forces(c, t, length, intact, k_n, k_s, k_b, base_point, base_tangent, G,
                  U_joint):
     """Add the spring forces and torques of every intact joint to G[0]; store each

@@ -27,7 +27,7 @@ CONSTRAINT_TOLERANCE = 1e-10
 CONSTRAINT_MAX_ITERATIONS = 50
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _blocks(t, mass, e, out, sign_offdiag):
     """(I + 3P)/m of element e into out (3x3) if sign_offdiag == 0, else (3P - I)/m."""
     im = 1.0 / mass[e]
@@ -40,7 +40,7 @@ def _blocks(t, mass, e, out, sign_offdiag):
                 out[a, b] = (3.0 * p - (1.0 if a == b else 0.0)) * im
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _inv3(m, out):
     a, b, c = m[0, 0], m[0, 1], m[0, 2]
     d, e, f = m[1, 0], m[1, 1], m[1, 2]
@@ -55,7 +55,7 @@ def _inv3(m, out):
         (a * e - b * d) * r
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def factor(t, mass, active, Dinv, Lm, tmp, Off):
     """Block Thomas factorisation of K at axes t: Dinv[j] = (reduced diagonal)^-1,
     Lm[j] = K_j,j-1 Dinv[j-1], Off[j] = K_j,j+1 (through element j, zero where either
@@ -101,7 +101,7 @@ def factor(t, mass, active, Dinv, Lm, tmp, Off):
         _inv3(D, Dinv[j])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def solve(active, Dinv, Lm, Off, r, x):
     """Solve K x = r with the factorisation (r is overwritten)."""
     n = r.shape[0]
@@ -125,7 +125,7 @@ def solve(active, Dinv, Lm, Off, r, x):
             x[j, a] = Dinv[j, a, 0] * q0 + Dinv[j, a, 1] * q1 + Dinv[j, a, 2] * q2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def apply_impulses(lam, active, t, mass, inertia, length, v, w, scale):
     """Add the velocity change of impulses scale*lam (at B_j +, at A_j -) to v, w."""
     n = t.shape[0]
@@ -154,7 +154,7 @@ def apply_impulses(lam, active, t, mass, inertia, length, v, w, scale):
             w[e, 2] -= k * (t[e, 0] * ly - t[e, 1] * lx)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def gaps(c, t, length, active, base_point, g):
     """g_j = B_j - A_j for the active joints (0 elsewhere); returns max |g_j|."""
     worst = 0.0
@@ -175,7 +175,7 @@ def gaps(c, t, length, active, base_point, g):
     return worst
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rates(v, w, t, length, active, gd):
     """g_dot_j = u_B(j) - u_A(j), the joints' relative end velocities."""
     for j in range(v.shape[0]):
@@ -197,7 +197,7 @@ def rates(v, w, t, length, active, gd):
         gd[j, 0], gd[j, 1], gd[j, 2] = ub0, ub1, ub2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def project_velocities(v, w, t, mass, inertia, length, active, Dinv, Lm, tmp, Off, r,
                        x, refactor):
     """Velocity stage: remove g_dot (one solve), refactoring K at t first if asked."""
@@ -211,7 +211,7 @@ def project_velocities(v, w, t, mass, inertia, length, active, Dinv, Lm, tmp, Of
     apply_impulses(x, active, t, mass, inertia, length, v, w, 1.0)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _rotate(tx, ty, tz, wx, wy, wz, dt):
     wn = math.sqrt(wx * wx + wy * wy + wz * wz)
     if wn == 0.0:
@@ -232,7 +232,7 @@ def _rotate(tx, ty, tz, wx, wy, wz, dt):
     return nx / nn, ny / nn, nz / nn
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def position_stage(c, t, v, w, mass, inertia, length, active, base_point, dt, Dinv,
                    Lm, tmp, Off, lam, r, x, c1, t1):
     """Add impulses to the half-step velocities (v, w) so that the drift by dt lands

@@ -38,7 +38,7 @@ from .rotor import blade_edge, knife_velocity, shaft_position
 from .vec import cross
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def lever_rule(s, f0, f1, f2):
     """Split a force F acting at fraction s along P1->P2 onto P1 and P2 so that the sum
     of forces and of moments about any point is unchanged: F_P1 = (1-s) F, F_P2 = s F."""
@@ -46,7 +46,7 @@ def lever_rule(s, f0, f1, f2):
     return a * f0, a * f1, a * f2, s * f0, s * f1, s * f2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def penetration_at(px, py, pz, q1x, q1y, q1z, q2x, q2y, q2z, xtol):
     """The source's conditions for knife point P against the element Q1 (lower) - Q2
     (upper). Returns (in_contact_geometry, s, dz): s from Eq. 1 along y, dz = z_P - z_s.
@@ -65,7 +65,7 @@ def penetration_at(px, py, pz, q1x, q1y, q1z, q2x, q2y, q2z, xtol):
     return True, s, pz - zs
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def node_span(c, t, length, intact, e):
     """Lower and upper node of element e: mid-gap of the joint below/above while it
     holds (the clamp's own point for joint 0), else the element's own end."""
@@ -85,7 +85,7 @@ def node_span(c, t, length, intact, e):
     return p1x, p1y, p1z, p2x, p2y, p2z
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def blade_contact_point(hx, hy, hz, tx, ty, tz, c, t, length, intact, xtol, maxpen):
     """Deepest admissible contact of the edge H-T with any element: (element, s, dz,
     Mx, My, Mz); element = -1 when there is none."""
@@ -116,7 +116,7 @@ def blade_contact_point(hx, hy, hz, tx, ty, tz, c, t, length, intact, xtol, maxp
     return best_e, best_s, best_dz, bx, by, bz
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def contact_forces(rotor, contact, time, c, t, v, w, length, intact, G, table):
     """Find each blade's contact, fill its row of ``table`` (layout.CT_*) and add the
     force and torque on the element to G[1]. Returns the elastic energy in the contact

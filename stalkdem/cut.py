@@ -13,7 +13,7 @@ from .layout import (A_E_RELEASED, A_NCUTS, A_TIME, A_U_BONDS, C_CUT_FORCE, C_CU
                      CUT_Y)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def apply_cuts(contact, table, intact, U_joint, acc, cuts):
     """Break the joint below every contact whose force exceeds the cutting force; log
     each cut in ``cuts``. Returns the number of joints broken now."""

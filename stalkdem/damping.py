@@ -14,7 +14,7 @@ energy the dampers dissipate, booked exactly.
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping, h, work):
     """Apply the dampers for a time h to w (and v); returns False when there is no
     damper to apply (nothing changed). ``work`` is a scratch array of shape (E, 2)."""

@@ -11,6 +11,10 @@ element's configuration space (the rotation drift is the exact flow of the free 
 rod); the Strang splitting with the damper sub-steps keeps it second order. The blade
 contact's damper is explicit and uses the half-step velocities.
 
+The kernel is compiled with numba's numpy error model: a division by zero gives inf or
+NaN (which the run loop reports as an instability, with when and where) instead of
+raising inside the compiled loop, and divisions need no Python-style checks.
+
 Work of the non-conservative forces over a step is dt/2 (F_n + F_n+1) . V_n+1/2 for
 each class of force, and the dampers' dissipation is the kinetic energy their sub-steps
 remove, so that the energy balance closes to the scheme's order.
@@ -42,7 +46,7 @@ N_CLASSES = 3
 SMALL_ROTATION = 1e-3
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def rotate_axis(t, w, dt, e):
     """Rotate unit axis t[e] by the angle |w| dt about w (Rodrigues), renormalised."""
     wx, wy, wz = w[e, 0], w[e, 1], w[e, 2]
@@ -66,7 +70,7 @@ def rotate_axis(t, w, dt, e):
     t[e, 0], t[e, 1], t[e, 2] = nx / nn, ny / nn, nz / nn
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def spring_forces(c, t, mass, length, intact, k_n, k_s, k_b, base_point, base_tangent,
                   gravity, G, U_joint, acc):
     """The conservative class G[K_SPRING] (joint springs and gravity, G[0] must be zero
@@ -81,7 +85,7 @@ def spring_forces(c, t, mass, length, intact, k_n, k_s, k_b, base_point, base_ta
     acc[A_U_GRAVITY] = ug
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
                    base_point, base_tangent, gravity, global_damping, load_elem,
                    load_force, rotor, contact, G, U_joint, table, acc):
@@ -104,7 +108,7 @@ def compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b
                                       intact, G, table)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _kick_element(G, mass, inertia, t, v, w, h, e):
     """Half kick of element e by h (h = 0: none); returns the powers of the contact
     and load forces with the velocities after the kick."""
@@ -134,7 +138,7 @@ def _kick_element(G, mass, inertia, t, v, w, h, e):
     return pc, pl
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _drift_element(c, t, v, w, dt, e):
     """Drift of element e: c += v dt, t rotated by w dt, w kept perpendicular to t."""
     c[e, 0] += dt * v[e, 0]
@@ -147,7 +151,7 @@ def _drift_element(c, t, v, w, dt, e):
     w[e, 2] -= wt * t[e, 2]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _table_powers(table):
     """Knife, drive, contact-damper and sliding powers summed over the blades."""
     p_knife = p_drive = p_cdamp = p_cslide = 0.0
@@ -159,7 +163,7 @@ def _table_powers(table):
     return p_knife, p_drive, p_cdamp, p_cslide
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def kinetic_energy(mass, inertia, v, w):
     """Kinetic energy of the elements (J)."""
     k = 0.0
@@ -169,7 +173,7 @@ def kinetic_energy(mass, inertia, v, w):
     return k
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_point,
          base_tangent, gravity, global_damping, load_elem, load_force, rotor, contact,
          G, U_joint, table, acc, cuts, peak, scratch, dt):
@@ -226,7 +230,7 @@ def step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_poi
     acc[A_STEPS] += 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def step_rigid(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
                base_point, base_tangent, gravity, global_damping, load_elem, load_force,
                rotor, contact, G, U_joint, table, acc, cuts, peak, scratch, cs, dt):
@@ -297,7 +301,7 @@ def step_rigid(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def advance(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_point,
             base_tangent, gravity, global_damping, load_elem, load_force, rotor,
             contact, G, U_joint, table, acc, cuts, peak, rigid, dt, nsteps, rec_every,

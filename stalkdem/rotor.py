@@ -15,13 +15,13 @@ from .layout import (R_ADVANCE, R_BLADES, R_HUB, R_OMEGA, R_PHASE0, R_RADIUS, R_
                      R_SHAFT_Y, R_SHAFT_Z)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def shaft_position(rotor, time):
     """Shaft centre in the blades' plane at ``time`` (m)."""
     return rotor[R_SHAFT_X], rotor[R_SHAFT_Y], rotor[R_SHAFT_Z] + rotor[R_ADVANCE] * time
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def blade_edge(rotor, b, time):
     """Inner (hub) and outer (tip) end of blade b's cutting edge: (hx, hy, hz, tx, ty, tz)."""
     sx, sy, sz = shaft_position(rotor, time)
@@ -31,7 +31,7 @@ def blade_edge(rotor, b, time):
     return sx, sy + h * dy, sz + h * dz, sx, sy + r * dy, sz + r * dz
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def knife_velocity(rotor, time, px, py, pz):
     """Velocity of the blade point at (px, py, pz): omega x r + advance (m/s), and the
     rotational part alone (the drive's share)."""
