@@ -280,9 +280,14 @@ def main(argv=None):
     p.add_argument("--quick", action="store_true", help="small version (smoke test)")
     p.add_argument("--out", default=str(HERE / "results"), help="output folder")
     p.add_argument("--no-peers", action="store_true")
+    p.add_argument("--readme-only", action="store_true",
+                   help="only write the last full run's headline into the README")
     p.add_argument("--budget", type=float, default=30.0,
                    help="skip a setting whose estimated wall time exceeds this (s)")
     args = p.parse_args(argv)
+    if args.readme_only:
+        update_readme()
+        return
     BUDGET = args.budget if not args.quick else 5.0
     elements = [5, 10] if args.quick else [5, 10, 20, 40, 80, 160, 320]
     factors = [1.0] if args.quick else [1.0, 0.5, 0.25]
@@ -331,6 +336,8 @@ def main(argv=None):
         run_peers(elements if not args.quick else [5], args.quick)
     write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, elements,
                  models, args.quick, time.time() - t_start)
+    if not args.quick and out == HERE / "results":
+        update_readme()
 
 
 def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, elements,
@@ -452,7 +459,7 @@ def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, e
                              for m in ref3) + ".")
             for m in ref3:
                 rr = ref3[m][1]
-                lines.append(f"The converged {m} model: peak {rr['peak_N']:.3f} N, "
+                lines.append(f"The finest {m} setting (N = {ref3[m][0]}): peak {rr['peak_N']:.3f} N, "
                              f"energy per cut {rr['energy_per_cut_J'] * 1e3:.3f} mJ, mean "
                              f"segment {rr['mean_segment_m'] * 1e3:.2f} mm, {rr['cuts']} "
                              "cuts.")
@@ -464,7 +471,7 @@ def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, e
                              f"{seed3['energy_per_cut_J'] * 1e3:.3f} mJ, mean segment "
                              f"{seed3['mean_segment_m'] * 1e3:.2f} mm: "
                              + ", ".join(f"{k} {v:.2%}" for k, v in e.items())
-                             + " from the converged continuum model.")
+                             + " from the finest continuum setting (which is not converged: see above).")
             lines.append("")
     lines += ["## Convergence", "",
               "Rigid-element chain with joint springs EI/l (clamp 2EI/l): the static and "
@@ -510,6 +517,32 @@ def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, e
     (out / "speed_vs_error.json").write_text(json.dumps(
         {"headline": {f"{k[0]}@{k[1]}": v for k, v in headline.items()}}, indent=1))
     print(f"written {out / 'speed_vs_error.md'} and .png")
+
+
+README = HERE.parent / "README.md"
+README_BEGIN = "<!-- speed-vs-error headline: written by benchmarks/speed_vs_error.py -->"
+README_END = "<!-- end of speed-vs-error headline -->"
+PROBLEM_NAMES = {"1a": "1 static tip load 0.01 N (elastica)",
+                 "1b": "1 static tip load 1e-4 N (P L^3/3EI)",
+                 "2": "2 free vibration, f1 and f2",
+                 "3": "3 default cut scene (vs its finest setting)"}
+
+
+def update_readme(json_path=None):
+    """Write the headline of the last full run (results/speed_vs_error.json) into the
+    README between its markers, so that no number there is typed by hand."""
+    data = json.loads(Path(json_path or HERE / "results" / "speed_vs_error.json")
+                      .read_text())
+    rows = ["| problem | error | stalkdem [s per simulated s] | joints | YADE / stalkdem "
+            "| PyElastica / stalkdem |", "|---|---|---|---|---|---|"]
+    for key, cells in data["headline"].items():
+        problem = cells[0]
+        if problem == "3":
+            continue
+        rows.append("| " + " | ".join([PROBLEM_NAMES[problem]] + cells[1:]) + " |")
+    text = README.read_text()
+    a, b = text.index(README_BEGIN) + len(README_BEGIN), text.index(README_END)
+    README.write_text(text[:a] + "\n" + "\n".join(rows) + "\n" + text[b:])
 
 
 BUDGET = 60.0
