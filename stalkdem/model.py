@@ -97,9 +97,6 @@ class State:
         return State(**{f.name: getattr(self, f.name).copy()
                         for f in dataclasses.fields(self)})
 
-    def arrays(self):
-        return (self.c, self.t, self.v, self.w)
-
 
 def element_lengths(scene: Scene) -> np.ndarray:
     """Uniform elements over the stalk length."""
@@ -220,8 +217,7 @@ def refresh_forces(model: Model, state: State) -> None:
 def node_positions(model: Model, state: State) -> np.ndarray:
     """Node positions (E+1, 3): the clamp, each joint (mid-gap of its two element ends),
     and the tip."""
-    half = 0.5 * model.length[:, None] * state.t
-    lower, upper = state.c - half, state.c + half
+    lower, upper = element_ends(model, state)
     nodes = np.empty((model.elements + 1, 3))
     nodes[0] = lower[0]
     nodes[1:-1] = 0.5 * (upper[:-1] + lower[1:])

@@ -98,12 +98,20 @@ def simulate(scene: Scene, progress: bool | None = None, state: State | None = N
     fr = dict(time=np.empty(nfr), c=np.empty((nfr, n, 3)), t=np.empty((nfr, n, 3)),
               v=np.empty((nfr, n, 3)), w=np.empty((nfr, n, 3)),
               intact=np.empty((nfr, n), dtype=np.bool_))
+
+    def record(i):   # as the kernel records (integrator.advance)
+        rec["time"][i], rec["contact"][i], rec["acc"][i] = state.time, state.table, \
+            state.acc
+        rec["tip"][i] = state.c[-1] + 0.5 * model.length[-1] * state.t[-1]
+
+    def frame(j):
+        fr["time"][j] = state.time
+        for k in ("c", "t", "v", "w", "intact"):
+            fr[k][j] = getattr(state, k)
+
     # record 0 and frame 0: the state at the start
-    rec["time"][0], rec["contact"][0], rec["acc"][0] = state.time, state.table, state.acc
-    rec["tip"][0] = state.c[-1] + 0.5 * model.length[-1] * state.t[-1]
-    fr["time"][0] = state.time
-    for k in ("c", "t", "v", "w", "intact"):
-        fr[k][0] = getattr(state, k)
+    record(0)
+    frame(0)
     counters = np.array([0, 1, 1], dtype=np.int64)
     acc0 = state.acc.copy()
     args = (state.c, state.t, state.v, state.w, model.mass, model.inertia, model.length,
@@ -161,14 +169,10 @@ def simulate(scene: Scene, progress: bool | None = None, state: State | None = N
     # the end state is always the last record (and frame)
     ir, jf = int(counters[1]), int(counters[2])
     if rec["time"][ir - 1] != state.time:
-        rec["time"][ir], rec["contact"][ir], rec["acc"][ir] = state.time, state.table, \
-            state.acc
-        rec["tip"][ir] = state.c[-1] + 0.5 * model.length[-1] * state.t[-1]
+        record(ir)
         ir += 1
     if fr["time"][jf - 1] != state.time:
-        fr["time"][jf] = state.time
-        for k in ("c", "t", "v", "w", "intact"):
-            fr[k][jf] = getattr(state, k)
+        frame(jf)
         jf += 1
     ncut = int(state.acc[L.A_NCUTS])
     result = Result(scene=scene, model=model, dt=dt, time=rec["time"][:ir].copy(),
