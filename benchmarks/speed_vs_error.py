@@ -28,6 +28,7 @@ import platform
 import statistics
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +39,8 @@ sys.path.insert(0, str(HERE))
 
 import stalkdem  # noqa: E402
 from stalkdem import PointLoad, Scene  # noqa: E402
+from stalkdem.layout import A_KINETIC  # noqa: E402
+from peers.common import SAFETY as PEER_SAFETY, bisect_stable_dt  # noqa: E402
 from stalkdem.analytic import (cantilever_frequencies, cantilever_tip_deflection_linear,  # noqa: E402
                                elastica_tip_load)
 
@@ -45,8 +48,13 @@ LENGTH, EI, MU = 0.3, Scene().stalk.bending_stiffness, Scene().stalk.mass_per_le
 LOADS = {"1a": 0.01, "1b": 1e-4}
 #: simulated time of the dynamic relaxation to the static shape (mode 1 critically damped)
 RELAX_TIME = 0.3
-#: simulated time of the undamped run that times the static problems' stepping
+#: simulated time of the undamped run that times the static problems' stepping ...
 STATIC_TIMED_TIME = 0.1
+#: ... and at least this many steps (the peers time segments of at least 1000 steps)
+MIN_TIMED_STEPS = 2000
+#: the step family run by the peers' own rule: this many times the largest stable step
+#: found by bisection (peers.common: SAFETY times bisect_stable_dt)
+PEER_RULE = "peer"
 #: periods of f1 (mode-1 run) and of f2 (mode-2 run) in the vibration problem
 PERIODS = 6
 #: initial tip amplitude of the vibration runs (small: linear)
@@ -63,11 +71,52 @@ def bending_scene(n, joint_model, dt_factor, duration):
     s.simulation.frame_interval = duration
     s.stalk.elements = n
     s.stalk.joint_model = joint_model
-    if dt_factor != 1.0:
+    if dt_factor == PEER_RULE:
+        s.simulation.dt = peer_rule_dt(n, joint_model)
+        s.simulation.allow_unstable = True   # it may exceed the (conservative) bound
+    elif dt_factor != 1.0:
         model = stalkdem.build_model(s)
         s.simulation.dt = dt_factor * s.simulation.step_safety * \
             stalkdem.stability_bound(model).dt_max
     return s
+
+
+_STABLE_DT = {}
+
+
+def _is_stable(n, joint_model, dt, steps=3000, seed=1):
+    """The peers' stability test (peers/pyelastica_rod.py, peers/yade_chain.py): an
+    undamped run of `steps` steps from small random node velocities is unstable when
+    its kinetic energy grows 1000-fold or stalkdem stops it."""
+    s = bending_scene(n, joint_model, 1.0, steps * dt)
+    s.simulation.dt = dt
+    s.simulation.allow_unstable = True
+    s.simulation.energy_tolerance = 1e6   # the test is the peers' one, not stalkdem's
+    s.simulation.record_interval = steps * dt / 20
+    s.stalk.bending_damping = 0.0
+    nv = np.random.default_rng(seed).uniform(-1e-6, 1e-6, (n + 1, 3))
+    nv[0] = 0.0
+    s.initial_velocity = nv
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            r = stalkdem.simulate(s, progress=False)
+    except stalkdem.InstabilityError:
+        return False
+    ke = r.acc[:, A_KINETIC]
+    return bool(np.all(np.isfinite(ke)) and ke.max() < 1e3 * ke[0])
+
+
+def peer_rule_dt(n, joint_model):
+    """The step by the rule the peers run at: SAFETY times the largest stable step
+    found by the same bisection and test (cached per setting)."""
+    key = (n, joint_model)
+    if key not in _STABLE_DT:
+        guess = stalkdem.stability_bound(stalkdem.build_model(
+            bending_scene(n, joint_model, 1.0, 0.1))).dt_max
+        dt, _ = bisect_stable_dt(lambda d: _is_stable(n, joint_model, d), guess)
+        _STABLE_DT[key] = PEER_SAFETY * dt
+    return _STABLE_DT[key]
 
 
 def cantilever_mode(y, beta):
@@ -115,11 +164,14 @@ def stalkdem_static(n, joint_model, dt_factor, problem, repeats):
     ref = elastica_tip_load(P, LENGTH, EI)[0] if problem == "1a" else \
         cantilever_tip_deflection_linear(P, LENGTH, EI)
     tip = float(r.tip[-1, 2])
-    # the cost: the undamped stepping of the same scene, timed as the peers time theirs
+    # the cost: the undamped stepping of the same scene (no global, no bending
+    # damping), over at least MIN_TIMED_STEPS steps, timed as the peers time theirs
     s.simulation.global_damping = 0.0
-    s.simulation.duration = STATIC_TIMED_TIME
+    s.stalk.bending_damping = 0.0
+    s.simulation.duration = max(STATIC_TIMED_TIME, MIN_TIMED_STEPS * r.dt)
+    s.simulation.record_interval = s.simulation.duration / 4000
     u, wall, comp = timed(s, repeats)
-    return {"dt": r.dt, "wall_per_sim_s": wall / STATIC_TIMED_TIME, "compile_s": comp,
+    return {"dt": r.dt, "wall_per_sim_s": wall / s.simulation.duration, "compile_s": comp,
             "value": tip, "error": abs(tip / ref - 1)}
 
 
@@ -269,6 +321,18 @@ def observed_order(rows, key="error"):
     return out
 
 
+def factor_label(f):
+    """The step family: a fraction of dt = 'auto', or the peers' rule."""
+    return f"{PEER_SAFETY:g}x stable" if f == PEER_RULE else f"{f:g} auto"
+
+
+def ratio_cell(peer_cost, best):
+    """Peer cost over stalkdem's (best = (cost, label) or None) for the headline."""
+    if best is None:
+        return "-" if peer_cost is None else "peer only"
+    return "n/r" if peer_cost is None else f"{peer_cost / best[0]:.3g}"
+
+
 def fmt(x, spec=".3g"):
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else \
         format(x, spec)
@@ -285,12 +349,15 @@ def main(argv=None):
     p.add_argument("--budget", type=float, default=30.0,
                    help="skip a setting whose estimated wall time exceeds this (s)")
     args = p.parse_args(argv)
+    # the peers' step rule may exceed stalkdem's (conservative) bound: expected here
+    warnings.filterwarnings("ignore", message="simulation.dt = .* exceeds the stability",
+                            category=RuntimeWarning)
     if args.readme_only:
         update_readme()
         return
     BUDGET = args.budget if not args.quick else 5.0
     elements = [5, 10] if args.quick else [5, 10, 20, 40, 80, 160, 320]
-    factors = [1.0] if args.quick else [1.0, 0.5, 0.25]
+    factors = [1.0, PEER_RULE] if args.quick else [1.0, 0.5, 0.25, PEER_RULE]
     models = ["spring", "rigid"]
     repeats = 1 if args.quick else 3
     out = Path(args.out)
@@ -300,6 +367,8 @@ def main(argv=None):
     for problem in ("1a", "1b", "2", "3"):
         for model in models:
             for f in factors:
+                if f == PEER_RULE and problem == "3":
+                    continue   # the peers' step rule is for the peer problems
                 rows = {}
                 for n in elements:
                     if problem in ("1a", "1b"):
@@ -309,7 +378,7 @@ def main(argv=None):
                     else:
                         row = stalkdem_cut(n, model, f, repeats)
                     rows[n] = row
-                    print(f"stalkdem {problem} {model:6s} dt x{f:<5g} N={n:4d} "
+                    print(f"stalkdem {problem} {model:6s} dt {factor_label(f):10s} N={n:4d} "
                           + ("skipped " + row["skipped"] if "skipped" in row else
                              f"dt={row['dt']:.3g} wall/sim-s={row['wall_per_sim_s']:.4g}"
                              + (f" err={row['error']:.3e}" if "error" in row else "")),
@@ -317,9 +386,10 @@ def main(argv=None):
                 ours[(problem, model, f)] = rows
     # problem 3: errors against the finest converged setting of the same model
     ref3, conv3, seed3 = {}, {}, None
+    numeric = [f for f in factors if f != PEER_RULE]
     for model in models:
         finest = [(n, r) for (pb, m, f), rows in ours.items() if pb == "3" and m == model
-                  and f == min(factors) for n, r in rows.items() if "skipped" not in r]
+                  and f == min(numeric) for n, r in rows.items() if "skipped" not in r]
         finest.sort()
         if finest:
             ref3[model] = finest[-1]
@@ -386,32 +456,45 @@ def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, e
               "cheapest of its setting families, each a sweep over N interpolated "
               "log-log), and how many times slower each peer is at the same error "
               "(`n/r`: the peer never reaches it in the sweep; a ratio below 1 means "
-              "stalkdem is SLOWER than that peer). For the static problems the error is "
-              "that of the relaxed shape and the wall time that of the undamped stepping "
-              "of the same scene, as for the peers.", "",
-              "| problem | error | stalkdem [s] | setting class | YADE / stalkdem | "
-              "PyElastica / stalkdem |", "|---|---|---|---|---|---|"]
+              "stalkdem is SLOWER than that peer). The peers run at "
+              f"{PEER_SAFETY:g} x their largest stable step (bisection); stalkdem's "
+              "families are its dt = 'auto' (and fractions) and the same rule as the "
+              f"peers (`{factor_label(PEER_RULE)}`); the last two columns are "
+              "stalkdem's best at dt = 'auto' alone. For the static problems the error "
+              "is that of the relaxed shape and the wall time that of the undamped "
+              "stepping of the same scene, as for the peers.", "",
+              "| problem | error | stalkdem [s] | setting | YADE / stalkdem | "
+              "PyElastica / stalkdem | stalkdem, dt auto [s] | YADE / stalkdem, dt auto |",
+              "|---|---|---|---|---|---|---|---|"]
     headline = {}
     for problem in titles:
         for target in (1e-2, 1e-3):
-            best = None
-            for model in models:
-                c = cost_at(families[("stalkdem " + model, problem)], target)
-                if c is not None and (best is None or c < best[0]):
-                    best = (c, model)
+            best = best_auto = None
+            for (pb, m, f), rows in ours.items():
+                if pb != problem:
+                    continue
+                fam = [(r["wall_per_sim_s"], r.get("error")) for n, r in
+                       sorted(rows.items()) if "skipped" not in r]
+                c = family_cost_at(fam, target)
+                if c is None:
+                    continue
+                label = f"{m}, dt {factor_label(f)}"
+                if best is None or c < best[0]:
+                    best = (c, label)
+                if f != PEER_RULE and (best_auto is None or c < best_auto[0]):
+                    best_auto = (c, label)
             cells = [problem, f"{target:.1%}", fmt(best[0]) if best else "n/r",
                      best[1] if best else "-"]
+            pcs = {}
             for code in ("YADE", "PyElastica"):
                 if problem == "3":
                     cells.append("(not a peer problem)")
                     continue
-                pc = cost_at(families.get((code, problem), []), target)
-                if best is None:
-                    cells.append("-" if pc is None else "peer only")
-                elif pc is None:
-                    cells.append("n/r")
-                else:
-                    cells.append(f"{pc / best[0]:.3g}")
+                pc = pcs[code] = cost_at(families.get((code, problem), []), target)
+                cells.append(ratio_cell(pc, best))
+            cells.append(fmt(best_auto[0]) if best_auto else "n/r")
+            cells.append("(not a peer problem)" if problem == "3" else
+                         ratio_cell(pcs["YADE"], best_auto))
             headline[(problem, target)] = cells
             lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
@@ -422,11 +505,13 @@ def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, e
                   "|---|---|---|---|---|---|---|---|---|---|"]
         for model in models:
             for f in factors:
+                if (problem, model, f) not in ours:
+                    continue
                 rows = ours[(problem, model, f)]
                 order = observed_order({n: r for n, r in rows.items() if "skipped" not in r})
                 for n, r in rows.items():
                     if "skipped" in r:
-                        lines.append(f"| stalkdem | {model} | {f:g} | {n} | - | - | - | - | "
+                        lines.append(f"| stalkdem | {model} | {factor_label(f)} | {n} | - | - | - | - | "
                                      f"skipped: {r['skipped']} | |")
                         continue
                     ratios = []
@@ -438,7 +523,7 @@ def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, e
                         ratios.append("n/r" if pc is None else
                                       (f"{pc / r['wall_per_sim_s']:.3g}"
                                        + (" (slower)" if pc < r["wall_per_sim_s"] else "")))
-                    lines.append(f"| stalkdem | {model} | {f:g} | {n} | {fmt(r['dt'])} | "
+                    lines.append(f"| stalkdem | {model} | {factor_label(f)} | {n} | {fmt(r['dt'])} | "
                                  f"{fmt(r['wall_per_sim_s'])} | {fmt(r.get('error'))} | "
                                  f"{fmt(order.get(n), '.2f')} | {ratios[0]} | {ratios[1]} |")
         for (code, pb, n), r in sorted(peers_rows.items()):
@@ -533,8 +618,9 @@ def update_readme(json_path=None):
     README between its markers, so that no number there is typed by hand."""
     data = json.loads(Path(json_path or HERE / "results" / "speed_vs_error.json")
                       .read_text())
-    rows = ["| problem | error | stalkdem [s per simulated s] | joints | YADE / stalkdem "
-            "| PyElastica / stalkdem |", "|---|---|---|---|---|---|"]
+    rows = ["| problem | error | stalkdem [s per simulated s] | setting | YADE / stalkdem "
+            "| PyElastica / stalkdem | stalkdem, dt auto [s] | YADE / stalkdem, dt auto |",
+            "|---|---|---|---|---|---|---|---|"]
     for key, cells in data["headline"].items():
         problem = cells[0]
         if problem == "3":

@@ -17,9 +17,9 @@ P = I - t t^T (a thin rod end moves by 1/m along its axis and 4/m across it). RA
 Both solve with a block Thomas factorisation of K, O(E). RATTLE is symplectic and
 second order; the constraint impulses do no work beyond the scheme's O(dt^2) error.
 """
-import math
-
 from numba import njit
+
+from .vec import rotated
 
 #: position-stage convergence: max |g| below this fraction of the shortest element
 CONSTRAINT_TOLERANCE = 1e-10
@@ -211,33 +211,13 @@ def project_velocities(v, w, t, mass, inertia, length, active, Dinv, Lm, tmp, Of
     apply_impulses(x, active, t, mass, inertia, length, v, w, 1.0)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _rotate(tx, ty, tz, wx, wy, wz, dt):
-    wn = math.sqrt(wx * wx + wy * wy + wz * wz)
-    if wn == 0.0:
-        return tx, ty, tz
-    ang = wn * dt
-    kx, ky, kz = wx / wn, wy / wn, wz / wn
-    if ang < 1e-3:  # series, exact to round-off (as integrator.rotate_axis)
-        a2 = ang * ang
-        ca = 1.0 - a2 * (0.5 - a2 / 24.0)
-        sa = ang * (1.0 - a2 * (1.0 / 6.0 - a2 / 120.0))
-    else:
-        ca, sa = math.cos(ang), math.sin(ang)
-    cx, cy, cz = ky * tz - kz * ty, kz * tx - kx * tz, kx * ty - ky * tx
-    kd = (kx * tx + ky * ty + kz * tz) * (1.0 - ca)
-    nx, ny, nz = tx * ca + cx * sa + kx * kd, ty * ca + cy * sa + ky * kd, \
-        tz * ca + cz * sa + kz * kd
-    nn = math.sqrt(nx * nx + ny * ny + nz * nz)
-    return nx / nn, ny / nn, nz / nn
-
-
 @njit(cache=True, error_model="numpy")
 def position_stage(c, t, v, w, mass, inertia, length, active, base_point, dt, Dinv,
                    Lm, tmp, Off, lam, r, x, c1, t1):
     """Add impulses to the half-step velocities (v, w) so that the drift by dt lands
     on g = 0; the factorisation must be of K at t. ``lam`` holds the previous step's
     impulses on entry (a warm start; zeros at first) and this step's on return.
+    On return c1, t1 hold that drifted configuration (the step's new positions).
     Returns the iterations taken, or -1 if it did not converge."""
     n = c.shape[0]
     lmin = length.min()
@@ -248,7 +228,7 @@ def position_stage(c, t, v, w, mass, inertia, length, active, base_point, dt, Di
         for e in range(n):
             for d in range(3):
                 c1[e, d] = c[e, d] + dt * v[e, d]
-            t1[e, 0], t1[e, 1], t1[e, 2] = _rotate(t[e, 0], t[e, 1], t[e, 2], w[e, 0],
+            t1[e, 0], t1[e, 1], t1[e, 2] = rotated(t[e, 0], t[e, 1], t[e, 2], w[e, 0],
                                                    w[e, 1], w[e, 2], dt)
         worst = gaps(c1, t1, length, active, base_point, r)
         if worst <= CONSTRAINT_TOLERANCE * lmin:

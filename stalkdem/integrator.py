@@ -33,7 +33,7 @@ from .layout import (A_D_CDAMP, A_D_CSLIDE, A_D_DAMPERS, A_KINETIC, A_STEPS, A_T
                      A_U_BONDS, A_U_CONTACT, A_U_GRAVITY, A_W_DRIVE, A_W_KNIFE,
                      A_W_LOADS, A_W_STALK, CT_FZ, CT_PDAMP, CT_PDRIVE, CT_PKNIFE,
                      CT_PSLIDE)
-from .vec import cross
+from .vec import cross, rotated
 
 #: force classes in G[k]: 0 springs and gravity (conservative), 1 blade contact,
 #: 2 point loads
@@ -41,33 +41,11 @@ K_SPRING, K_CONTACT, K_LOAD = 0, 1, 2
 N_CLASSES = 3
 
 
-#: below this rotation angle per step, cos and sin come from their series (to a^5,
-#: exact to round-off for a < 1e-3)
-SMALL_ROTATION = 1e-3
-
-
 @njit(cache=True, error_model="numpy", inline="always")
 def rotate_axis(t, w, dt, e):
     """Rotate unit axis t[e] by the angle |w| dt about w (Rodrigues), renormalised."""
-    wx, wy, wz = w[e, 0], w[e, 1], w[e, 2]
-    wn = math.sqrt(wx * wx + wy * wy + wz * wz)
-    if wn == 0.0:
-        return
-    ang = wn * dt
-    kx, ky, kz = wx / wn, wy / wn, wz / wn
-    tx, ty, tz = t[e, 0], t[e, 1], t[e, 2]
-    if ang < SMALL_ROTATION:
-        a2 = ang * ang
-        ca = 1.0 - a2 * (0.5 - a2 / 24.0)
-        sa = ang * (1.0 - a2 * (1.0 / 6.0 - a2 / 120.0))
-    else:
-        ca, sa = math.cos(ang), math.sin(ang)
-    cx, cy, cz = cross(kx, ky, kz, tx, ty, tz)
-    kd = (kx * tx + ky * ty + kz * tz) * (1.0 - ca)
-    nx, ny, nz = tx * ca + cx * sa + kx * kd, ty * ca + cy * sa + ky * kd, \
-        tz * ca + cz * sa + kz * kd
-    nn = math.sqrt(nx * nx + ny * ny + nz * nz)
-    t[e, 0], t[e, 1], t[e, 2] = nx / nn, ny / nn, nz / nn
+    t[e, 0], t[e, 1], t[e, 2] = rotated(t[e, 0], t[e, 1], t[e, 2], w[e, 0], w[e, 1],
+                                        w[e, 2], dt)
 
 
 @njit(cache=True, error_model="numpy")
@@ -258,7 +236,14 @@ def step_rigid(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
         pc, pl = _kick_element(G, mass, inertia, t, v, w, 0.0, e)
         p_stalk += pc
         p_load += pl
-        _drift_element(c, t, v, w, dt, e)
+        # the drift: the position stage's last drifted copy (c1, t1) is exactly it
+        for d in range(3):
+            c[e, d] = c1[e, d]
+            t[e, d] = t1[e, d]
+        wt = w[e, 0] * t[e, 0] + w[e, 1] * t[e, 1] + w[e, 2] * t[e, 2]
+        w[e, 0] -= wt * t[e, 0]
+        w[e, 1] -= wt * t[e, 1]
+        w[e, 2] -= wt * t[e, 2]
     p_knife, p_drive, p_cdamp, p_cslide = _table_powers(table)
     acc[A_TIME] += dt
     compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
