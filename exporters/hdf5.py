@@ -69,7 +69,8 @@ _ROTOR_UNITS = {"BLADES": "-", "OMEGA": "rad/s", "PHASE0": "rad", "HUB": "m",
                 "RADIUS": "m", "SHAFT_X": "m", "SHAFT_Y": "m", "SHAFT_Z": "m",
                 "ADVANCE": "m/s"}
 _CONTACT_UNITS = {"SPRING": "N/m", "DAMPER": "N*s/m", "YFRAC": "-", "XTOL": "m",
-                  "MAXPEN": "m", "VSLIDE": "m/s", "CUT_FORCE": "N", "CUT_ON": "-"}
+                  "MAXPEN": "m", "VSLIDE": "m/s", "CUT_FORCE": "N", "CUT_ON": "-",
+                  "ONSET": "m", "REARM": "s"}
 
 
 def _table(prefix, size_name, units, default="?"):

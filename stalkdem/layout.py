@@ -27,7 +27,8 @@ C_VSLIDE = 5        # sliding-sign smoothing speed, m/s
 C_CUT_FORCE = 6     # cutting force, N
 C_CUT_ON = 7        # 1.0 = cutting enabled
 C_ONSET = 8         # deepest penetration at which a new contact may start, m (set per run)
-CONTACT_SIZE = 9
+C_REARM = 9         # time after its cut before a blade may cut again, s (0 = at once)
+CONTACT_SIZE = 10
 
 # --- per-blade contact table (state.contact, float64[blades, CT_SIZE]) -------------
 CT_ELEMENT = 0      # element in contact, -1 = none

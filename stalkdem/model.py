@@ -23,6 +23,7 @@ At l_e = reference_element_length an interior joint has exactly the source's con
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -150,6 +151,7 @@ def build_model(scene: Scene, lengths: np.ndarray | None = None) -> Model:
     contact[L.C_CUT_FORCE] = cu.force
     contact[L.C_CUT_ON] = 1.0 if cu.enabled else 0.0
     contact[L.C_ONSET] = co.max_penetration  # until a run sets it from its step
+    contact[L.C_REARM] = cut_rearm_time(rotor[L.R_OMEGA]) if cu.once_per_pass else 0.0
     loads = scene.point_loads
     return Model(length=length, mass=mass, inertia=inertia,
                  radius=np.full(n, st.outer_radius), k_n=k_n, k_s=k_s, k_b=k_b, c_b=c_b,
@@ -195,6 +197,14 @@ def initial_state(scene: Scene, model: Model) -> State:
                   cuts=np.zeros((n, L.CUT_SIZE)), peak=np.zeros(blades))
     refresh_forces(model, state)
     return state
+
+
+def cut_rearm_time(omega: float) -> float:
+    """How long a blade waits after its cut before it may cut again when it cuts once
+    per pass: half a revolution, pi/|omega| (s); a blade that does not turn passes once
+    (infinite)."""
+    omega = abs(float(omega))
+    return math.pi / omega if omega != 0.0 else math.inf   # (inf on overflow too)
 
 
 def set_contact_onset(model: Model, dt: float) -> None:

@@ -147,6 +147,10 @@ class Cut:
     force: float = _key(source.CUTTING_FORCE, "N",
                         "contact force above which the joint below the contact breaks",
                         lo=0.0, hi=1e9)
+    once_per_pass: bool = _key(True, "-",
+                               "true: a blade cuts once per pass (again only half a "
+                               "revolution after its cut); false: at every contact above "
+                               "the force, also the pieces it has just cut free")
 
 
 @dataclass

@@ -55,3 +55,47 @@ def test_pieces_carry_exactly_the_stalk_mass(default_result):
     p_el = (r.model.mass[:, None] * r.final.v).sum(0)
     p_pc = sum(p.mass * p.velocity for p in pieces)
     np.testing.assert_allclose(p_pc, p_el, rtol=1e-12, atol=1e-18)
+
+
+def test_each_blade_cuts_at_most_once_per_pass(default_result):
+    """The default rule: after its cut a blade cuts again only half a revolution later,
+    and in the default scene every pass after the first few cuts once."""
+    r = default_result
+    omega = abs(r.model.rotor[L.R_OMEGA])
+    assert len(r.cuts) >= 6
+    for b in range(r.model.blades):
+        t = np.sort(r.cuts[r.cuts[:, L.CUT_BLADE] == b, L.CUT_TIME])
+        assert np.all(np.diff(t) >= math.pi / omega), (b, t)
+
+
+def test_cutting_at_every_contact_cuts_the_freed_piece_again():
+    """cut.once_per_pass = false: the blade goes on cutting the piece it pushes."""
+    s = stalkdem.Scene()
+    s.stalk.elements, s.stalk.joint_model = 60, "rigid"
+    s.simulation.duration = 0.02
+    s.cut.once_per_pass = False
+    r = stalkdem.simulate(s, progress=False)
+    omega = abs(r.model.rotor[L.R_OMEGA])
+    again = [b for b in range(r.model.blades)
+             if np.any(np.diff(np.sort(r.cuts[r.cuts[:, L.CUT_BLADE] == b, L.CUT_TIME]))
+                       < math.pi / omega)]
+    assert again, r.cuts
+
+
+def test_cuts_converge_under_refinement():
+    """Cutting once per pass, halving the element length leaves every pass's cut where
+    it was: the same passes (within a step), heights within the coarser element length
+    (the cut is at the joint below the contact), forces within 2 %. Measured at 40 and
+    80 elements: heights within 0.3 mm, forces within 0.4 %."""
+    runs = {}
+    for n in (40, 80):
+        s = stalkdem.Scene()
+        s.stalk.elements, s.stalk.joint_model = n, "rigid"
+        runs[n] = stalkdem.simulate(s, progress=False)
+    a, b = runs[40].cuts, runs[80].cuts
+    assert len(a) >= 10 and len(b) >= len(a)
+    k = len(a)
+    np.testing.assert_allclose(a[:, L.CUT_TIME], b[:k, L.CUT_TIME], rtol=0,
+                               atol=2 * runs[40].dt)
+    np.testing.assert_allclose(a[:, L.CUT_Y], b[:k, L.CUT_Y], rtol=0, atol=0.3 / 40)
+    np.testing.assert_allclose(a[:, L.CUT_FORCE], b[:k, L.CUT_FORCE], rtol=0.02)

@@ -363,16 +363,25 @@ def test_knife_at_a_node_stays_in_contact_while_it_pushes():
                              f"{in_contact.size} steps"
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG (consequence of the node contact gap above): a 30 m/s knife exactly at a node "
-    "cuts joint 7, loses the contact in the gap on most steps, hits again deeper with "
-    "force spikes, and the run stops with InstabilityError 'the energy rose 3.0e-4 J "
-    "above the work put in (9.84 % of the energy scale)' (balance 0.14 against 8e-4 "
-    "mid-element). Verified: with the gap closed the run completes at 1.6e-2 (1.4e-2 "
-    "with the stale broken-joint force fixed too); fixing that force alone still stops "
-    "(6.4 %)."), raises=(InstabilityError, AssertionError))
 def test_knife_at_a_node_runs_to_the_end_and_the_balance_closes():
+    """Cutting once per pass (the default), the knife cuts joint 7 and then pushes the
+    piece it cut free: the run completes and the balance closes (measured 4.1e-3;
+    8e-4 mid-element)."""
     r = run(exact_node_knife(30.0))
+    assert len(r.cuts) == 1 and r.cuts[0, L.CUT_JOINT] == 7
+    assert rel_balance(r) < 1e-2
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG (per-contact cut rule, cut.once_per_pass = false): a 30 m/s knife exactly at a "
+    "node cuts joint 7, then the piece it pushes at joint 8, and the run stops with "
+    "InstabilityError 'the energy rose 1.2e-4 J above the work put in (7.02 % of the "
+    "energy scale)' (balance 0.13); the same source-geometry work as the knife-side "
+    "balance below."), raises=(InstabilityError, AssertionError))
+def test_knife_at_a_node_cutting_at_every_contact_runs_to_the_end():
+    scene = exact_node_knife(30.0)
+    scene.cut.once_per_pass = False
+    r = run(scene)
     assert rel_balance(r) < 5e-2
 
 
