@@ -556,14 +556,17 @@ def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, e
                              f"{seed3['energy_per_cut_J'] * 1e3:.3f} mJ, mean segment "
                              f"{seed3['mean_segment_m'] * 1e3:.2f} mm: "
                              + ", ".join(f"{k} {v:.2%}" for k, v in e.items())
-                             + " from the finest continuum setting (which is not converged: see above).")
+                             + " from the finest continuum setting (itself "
+                             + f"{fmt(conv3.get('spring'))} from the next finest).")
             lines.append("")
     lines += ["## Convergence", "",
               "Rigid-element chain with joint springs EI/l (clamp 2EI/l): the static and "
               "frequency errors fall as 1/N^2 (the `order` column: log2 of the error "
               "ratio per doubling, 2 expected) until the time-step error O(dt^2) or the "
-              "measurement floor takes over; the cut scene converges at first order "
-              "(segment lengths are whole elements).", ""]
+              "measurement floor takes over. The cut scene (each blade cutting once per "
+              "pass) converges at first order in the element length: the cut is at the "
+              "joint below the contact, so each piece's length is a whole number of "
+              "elements.", ""]
     (out / "speed_vs_error.md").write_text("\n".join(lines))
     fig, axes = plt.subplots(2, 2, figsize=(11, 9), constrained_layout=True)
     colors = {"stalkdem spring": "C0", "stalkdem rigid": "C1", "YADE": "C2",
