@@ -132,7 +132,9 @@ def zero_crossing_frequency(t, x):
 
 
 def estimated_wall(scene, per_element_step=1.5e-7, per_step=1.5e-6):
-    """A rough cost estimate (s) from the step count, to skip settings over budget."""
+    """A rough cost estimate (s) from the step count, to skip settings over budget
+    (the defaults are above what was measured here: 1.2e-7 s per element and step on
+    the cut scene at N = 160)."""
     model = stalkdem.build_model(scene)
     dt = scene.simulation.dt if scene.simulation.dt != "auto" else \
         scene.simulation.step_safety * stalkdem.stability_bound(model).dt_max
@@ -224,7 +226,7 @@ def cut_numbers(r):
 
 def stalkdem_cut(n, joint_model, dt_factor, repeats):
     s = cut_scene(n, joint_model, dt_factor)
-    est = estimated_wall(s, per_element_step=4e-7)
+    est = estimated_wall(s)
     if est > BUDGET:
         return {"skipped": f"estimated {est:.0f} s > budget {BUDGET:.0f} s"}
     r, wall, comp = timed(s, repeats)
@@ -384,17 +386,20 @@ def main(argv=None):
                              + (f" err={row['error']:.3e}" if "error" in row else "")),
                           flush=True)
                 ours[(problem, model, f)] = rows
-    # problem 3: errors against the finest converged setting of the same model
+    # problem 3: errors against the finest setting of the same model (the largest N
+    # that ran, at the smallest step it ran at), its convergence the difference from
+    # the next N at that step
     ref3, conv3, seed3 = {}, {}, None
-    numeric = [f for f in factors if f != PEER_RULE]
     for model in models:
-        finest = [(n, r) for (pb, m, f), rows in ours.items() if pb == "3" and m == model
-                  and f == min(numeric) for n, r in rows.items() if "skipped" not in r]
-        finest.sort()
-        if finest:
-            ref3[model] = finest[-1]
-            if len(finest) > 1:
-                conv3[model] = cut_errors(finest[-2][1], finest[-1][1])[1]
+        ran = [(n, -f, r) for (pb, m, f), rows in ours.items() if pb == "3" and m == model
+               for n, r in rows.items() if "skipped" not in r]
+        if not ran:
+            continue
+        n, mf, r = max(ran, key=lambda x: (x[0], x[1]))
+        ref3[model] = (n, r, -mf)
+        prev = ours[("3", model, -mf)].get(n // 2)
+        if prev is not None and "skipped" not in prev:
+            conv3[model] = cut_errors(prev, r)[1]
         for (pb, m, f), rows in ours.items():
             if pb == "3" and m == model and model in ref3:
                 for n, r in rows.items():
@@ -537,11 +542,12 @@ def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, e
                              f"{fmt(r['wall_per_sim_s'])} | {fmt(r['error'])} | - | | |")
         lines.append("")
         if problem == "3":
-            lines.append("Reference (finest setting) and its convergence (relative "
-                         "difference of the two finest element counts at the smallest "
-                         "step): " + "; ".join(
-                             f"{m}: N = {ref3[m][0]}, difference {fmt(conv3.get(m))}"
-                             for m in ref3) + ".")
+            lines.append("Reference (the largest N that ran, at the smallest step it "
+                         "ran at) and its convergence (the largest relative difference of "
+                         "the three numbers from N/2 at the same step; at first order "
+                         "this is also about the reference's own error): " + "; ".join(
+                             f"{m}: N = {ref3[m][0]} at dt {factor_label(ref3[m][2])}, "
+                             f"difference {fmt(conv3.get(m))}" for m in ref3) + ".")
             for m in ref3:
                 rr = ref3[m][1]
                 lines.append(f"The finest {m} setting (N = {ref3[m][0]}): peak {rr['peak_N']:.3f} N, "

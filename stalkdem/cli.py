@@ -54,21 +54,30 @@ def _publish(tmp: Path, outdir: Path) -> None:
 
 
 def _write_outputs(result, outdir: Path, names) -> None:
-    from .plotting import contact_force_plot
+    from .plotting import contact_force_plot_in_background
     outdir = outdir.resolve()
     outdir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.partial-", dir=outdir.parent))
+    wait_plot = None
     try:
-        (tmp / "summary.json").write_text(json.dumps(result.summary(), indent=2))
-        contact_force_plot(result, tmp / "contact_force.png")
         available = writers()
         for name in names:
             if name not in available:
                 raise RuntimeError(f"writer '{name}' is not installed (have: "
                                    f"{', '.join(sorted(available)) or 'none'})")
+        wait_plot = contact_force_plot_in_background(result, tmp / "contact_force.png")
+        (tmp / "summary.json").write_text(json.dumps(result.summary(), indent=2))
+        for name in names:
             available[name].load()(result, tmp)
+        wait_plot, wait = None, wait_plot
+        wait()
         _publish(tmp, outdir)
     finally:
+        if wait_plot is not None:   # a writer failed: let the plot finish, then clean up
+            try:
+                wait_plot()
+            except RuntimeError:
+                pass
         shutil.rmtree(tmp, ignore_errors=True)
 
 

@@ -88,8 +88,8 @@ def compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _kick_element(G, mass, inertia, t, v, w, h, e):
-    """Half kick of element e by h (h = 0: none); returns the powers of the contact
-    and load forces with the velocities after the kick."""
+    """Half kick of element e by h; returns the powers of the contact and load forces
+    with the velocities after the kick."""
     fx = G[0, e, 0] + G[1, e, 0] + G[2, e, 0]
     fy = G[0, e, 1] + G[1, e, 1] + G[2, e, 1]
     fz = G[0, e, 2] + G[1, e, 2] + G[2, e, 2]
@@ -107,6 +107,12 @@ def _kick_element(G, mass, inertia, t, v, w, h, e):
     w[e, 0] += b * qx
     w[e, 1] += b * qy
     w[e, 2] += b * qz
+    return _powers(G, v, w, e)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _powers(G, v, w, e):
+    """Powers of the contact and of the load forces on element e with its velocities."""
     pc = G[K_CONTACT, e, 0] * v[e, 0] + G[K_CONTACT, e, 1] * v[e, 1] \
         + G[K_CONTACT, e, 2] * v[e, 2] + G[K_CONTACT, e, 3] * w[e, 0] \
         + G[K_CONTACT, e, 4] * w[e, 1] + G[K_CONTACT, e, 5] * w[e, 2]
@@ -151,16 +157,59 @@ def kinetic_energy(mass, inertia, v, w):
     return k
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _forces_and_cuts(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
+                     base_point, base_tangent, gravity, global_damping, load_elem,
+                     load_force, rotor, contact, G, U_joint, table, acc, cuts, peak, dt):
+    """The middle of a step, after the drift: time advanced by dt, the forces at the new
+    positions, the cut rule, the blades' peak forces. Returns (joints broken now?, the
+    blades' powers with the old forces, with the new)."""
+    old = _table_powers(table)
+    acc[A_TIME] += dt
+    compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
+                   base_point, base_tangent, gravity, global_damping, load_elem,
+                   load_force, rotor, contact, G, U_joint, table, acc)
+    cut_now = apply_cuts(contact, table, intact, U_joint, acc, cuts) > 0
+    new = _table_powers(table)
+    for b in range(table.shape[0]):
+        peak[b] = max(peak[b], abs(table[b, CT_FZ]))
+    return cut_now, old, new
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _book_works(acc, h, p_stalk, p_load, old, new):
+    """Add the step's works (trapezoidal in the forces, with the half-step velocities)
+    to the accumulators."""
+    acc[A_W_LOADS] += h * p_load
+    acc[A_W_STALK] += h * p_stalk
+    acc[A_W_KNIFE] += h * (old[0] + new[0])
+    acc[A_W_DRIVE] += h * (old[1] + new[1])
+    acc[A_D_CDAMP] += h * (old[2] + new[2])
+    acc[A_D_CSLIDE] += h * (old[3] + new[3])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _drop_broken_joints(c, t, mass, length, intact, k_n, k_s, k_b, base_point,
+                        base_tangent, gravity, G, U_joint, acc, cut_now):
+    """A joint broken at this step's end pushed over this whole step (it held at
+    t_n+1); from the next step on it pushes no more."""
+    if cut_now:
+        G[K_SPRING] = 0.0
+        spring_forces(c, t, mass, length, intact, k_n, k_s, k_b, base_point,
+                      base_tangent, gravity, G, U_joint, acc)
+
+
 @njit(cache=True, error_model="numpy")
 def step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_point,
          base_tangent, gravity, global_damping, load_elem, load_force, rotor, contact,
-         G, U_joint, table, acc, cuts, peak, scratch, dt):
+         G, U_joint, table, acc, cuts, peak, scratch, damped, dt):
     """Advance the state (c, t, v, w, intact, G, table, acc, cuts, peak) by one step dt.
     G, table and acc must hold the forces of the current state on entry; ``scratch``
     is a work array of shape (E, 2)."""
     h = 0.5 * dt
     n = c.shape[0]
-    if damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping, h, scratch):
+    if damped and damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping,
+                                  h, scratch):
         ke = kinetic_energy(mass, inertia, v, w)
         acc[A_D_DAMPERS] += acc[A_KINETIC] - ke
     # kick, powers of the old forces with the half-step velocities, drift
@@ -170,37 +219,24 @@ def step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_poi
         p_stalk += pc
         p_load += pl
         _drift_element(c, t, v, w, dt, e)
-    p_knife, p_drive, p_cdamp, p_cslide = _table_powers(table)
-    acc[A_TIME] += dt
-    compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
-                   base_point, base_tangent, gravity, global_damping, load_elem,
-                   load_force, rotor, contact, G, U_joint, table, acc)
-    cut_now = apply_cuts(contact, table, intact, U_joint, acc, cuts) > 0
-    q_knife, q_drive, q_cdamp, q_cslide = _table_powers(table)
-    for b in range(table.shape[0]):
-        peak[b] = max(peak[b], abs(table[b, CT_FZ]))
+    cut_now, old, new = _forces_and_cuts(
+        c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_point,
+        base_tangent, gravity, global_damping, load_elem, load_force, rotor, contact, G,
+        U_joint, table, acc, cuts, peak, dt)
     # kick with the new forces; their powers with the same half-step velocities
     ke = 0.0
     for e in range(n):
-        pc, pl = _kick_element(G, mass, inertia, t, v, w, 0.0, e)
+        pc, pl = _powers(G, v, w, e)
         p_stalk += pc
         p_load += pl
         _kick_element(G, mass, inertia, t, v, w, h, e)
         ke += 0.5 * mass[e] * (v[e, 0] ** 2 + v[e, 1] ** 2 + v[e, 2] ** 2) \
             + 0.5 * inertia[e] * (w[e, 0] ** 2 + w[e, 1] ** 2 + w[e, 2] ** 2)
-    acc[A_W_LOADS] += h * p_load
-    acc[A_W_STALK] += h * p_stalk
-    acc[A_W_KNIFE] += h * (p_knife + q_knife)
-    acc[A_W_DRIVE] += h * (p_drive + q_drive)
-    acc[A_D_CDAMP] += h * (p_cdamp + q_cdamp)
-    acc[A_D_CSLIDE] += h * (p_cslide + q_cslide)
-    if cut_now:
-        # a joint broken at this step's end pushed over this whole step (it held at
-        # t_n+1); from the next step on it pushes no more
-        G[K_SPRING] = 0.0
-        spring_forces(c, t, mass, length, intact, k_n, k_s, k_b, base_point,
-                      base_tangent, gravity, G, U_joint, acc)
-    if damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping, h, scratch):
+    _book_works(acc, h, p_stalk, p_load, old, new)
+    _drop_broken_joints(c, t, mass, length, intact, k_n, k_s, k_b, base_point,
+                        base_tangent, gravity, G, U_joint, acc, cut_now)
+    if damped and damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping,
+                                  h, scratch):
         ke3 = kinetic_energy(mass, inertia, v, w)
         acc[A_D_DAMPERS] += ke - ke3
         ke = ke3
@@ -211,7 +247,8 @@ def step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_poi
 @njit(cache=True, error_model="numpy")
 def step_rigid(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
                base_point, base_tangent, gravity, global_damping, load_elem, load_force,
-               rotor, contact, G, U_joint, table, acc, cuts, peak, scratch, cs, dt):
+               rotor, contact, G, U_joint, table, acc, cuts, peak, scratch, cs, damped,
+               dt):
     """One RATTLE step with the intact joints as exact constraints
     (:mod:`stalkdem.constraints`); otherwise as :func:`step`. ``cs`` holds the
     constraint work arrays (Dinv, Lm, tmp, Off, lam, r, x, c1, t1) and, on entry, the
@@ -222,7 +259,8 @@ def step_rigid(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
     n = c.shape[0]
     # dampers on the constrained chain: the damping sub-step and its projection back
     # onto the constraints together are the dampers' effect (booked as dissipated)
-    if damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping, h, scratch):
+    if damped and damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping,
+                                  h, scratch):
         project_velocities(v, w, t, mass, inertia, length, intact, Dinv, Lm, tmp, Off, r, x,
                            False)
         acc[A_D_DAMPERS] += acc[A_KINETIC] - kinetic_energy(mass, inertia, v, w)
@@ -233,7 +271,7 @@ def step_rigid(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
         return False
     p_stalk = p_load = 0.0
     for e in range(n):
-        pc, pl = _kick_element(G, mass, inertia, t, v, w, 0.0, e)
+        pc, pl = _powers(G, v, w, e)
         p_stalk += pc
         p_load += pl
         # the drift: the position stage's last drifted copy (c1, t1) is exactly it
@@ -244,38 +282,25 @@ def step_rigid(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
         w[e, 0] -= wt * t[e, 0]
         w[e, 1] -= wt * t[e, 1]
         w[e, 2] -= wt * t[e, 2]
-    p_knife, p_drive, p_cdamp, p_cslide = _table_powers(table)
-    acc[A_TIME] += dt
-    compute_forces(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
-                   base_point, base_tangent, gravity, global_damping, load_elem,
-                   load_force, rotor, contact, G, U_joint, table, acc)
-    cut_now = apply_cuts(contact, table, intact, U_joint, acc, cuts) > 0
-    q_knife, q_drive, q_cdamp, q_cslide = _table_powers(table)
-    for b in range(table.shape[0]):
-        peak[b] = max(peak[b], abs(table[b, CT_FZ]))
+    cut_now, old, new = _forces_and_cuts(
+        c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_point,
+        base_tangent, gravity, global_damping, load_elem, load_force, rotor, contact, G,
+        U_joint, table, acc, cuts, peak, dt)
     for e in range(n):
-        pc, pl = _kick_element(G, mass, inertia, t, v, w, 0.0, e)
+        pc, pl = _powers(G, v, w, e)
         p_stalk += pc
         p_load += pl
         _kick_element(G, mass, inertia, t, v, w, h, e)
-    acc[A_W_LOADS] += h * p_load
-    acc[A_W_STALK] += h * p_stalk
-    acc[A_W_KNIFE] += h * (p_knife + q_knife)
-    acc[A_W_DRIVE] += h * (p_drive + q_drive)
-    acc[A_D_CDAMP] += h * (p_cdamp + q_cdamp)
-    acc[A_D_CSLIDE] += h * (p_cslide + q_cslide)
-    if cut_now:
-        # a joint broken at this step's end pushed over this whole step (it held at
-        # t_n+1); from the next step on it pushes no more
-        G[K_SPRING] = 0.0
-        spring_forces(c, t, mass, length, intact, k_n, k_s, k_b, base_point,
-                      base_tangent, gravity, G, U_joint, acc)
+    _book_works(acc, h, p_stalk, p_load, old, new)
+    _drop_broken_joints(c, t, mass, length, intact, k_n, k_s, k_b, base_point,
+                        base_tangent, gravity, G, U_joint, acc, cut_now)
     # RATTLE's velocity stage, with K refactored at the new axes (kept for the next
     # step's position stage)
     project_velocities(v, w, t, mass, inertia, length, intact, Dinv, Lm, tmp, Off, r, x,
                        True)
     ke = kinetic_energy(mass, inertia, v, w)
-    if damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping, h, scratch):
+    if damped and damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping,
+                                  h, scratch):
         project_velocities(v, w, t, mass, inertia, length, intact, Dinv, Lm, tmp, Off, r, x,
                            False)
         ke3 = kinetic_energy(mass, inertia, v, w)
@@ -305,6 +330,8 @@ def advance(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_
     cs = (np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty((3, 3, 3)),
           np.empty((n, 3, 3)), np.zeros((n, 3)), np.empty((n, 3)), np.empty((n, 3)),
           np.empty((n, 3)), np.empty((n, 3)))
+    # no damper at all (global or bending): the damping sub-steps are skipped
+    damped = global_damping > 0.0 or (c_b.shape[0] > 0 and c_b.max() > 0.0)
     if rigid:
         project_velocities(v, w, t, mass, inertia, length, intact, cs[0], cs[1], cs[2],
                            cs[3], cs[5], cs[6], True)
@@ -314,13 +341,13 @@ def advance(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_
             if not step_rigid(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b,
                               c_b, base_point, base_tangent, gravity, global_damping,
                               load_elem, load_force, rotor, contact, G, U_joint, table,
-                              acc, cuts, peak, scratch, cs, dt):
+                              acc, cuts, peak, scratch, cs, damped, dt):
                 return -(i + 1)
         else:
             step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
                  base_point, base_tangent, gravity, global_damping, load_elem,
                  load_force, rotor, contact, G, U_joint, table, acc, cuts, peak,
-                 scratch, dt)
+                 scratch, damped, dt)
         if not math.isfinite(acc[A_KINETIC]):
             return i + 1
         counters[0] += 1

@@ -6,6 +6,10 @@ from pathlib import Path
 
 import numpy as np
 
+#: figure layout of the contact-force plot (fractions of the figure) and its resolution
+FIGURE_MARGINS = dict(left=0.09, right=0.98, top=0.95, bottom=0.07, hspace=0.32)
+FIGURE_DPI = 120
+
 
 def _first_contact_window(result):
     """Time window (s) around the first contact of any blade."""
@@ -26,13 +30,13 @@ def contact_force_plot(result, path) -> Path:
     """The analogue of the source's Fig. 6: z contact force over time per blade (top),
     and the first contact enlarged with its spring and damper parts (bottom). Written
     atomically (temporary file, then rename)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure   # no pyplot: no GUI backend, no global state
 
     path = Path(path)
     t_ms = result.time * 1e3
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 7), constrained_layout=True)
+    fig = Figure(figsize=(8, 7))
+    ax1, ax2 = fig.subplots(2, 1)
+    fig.subplots_adjust(**FIGURE_MARGINS)
     for b in range(result.model.blades):
         ax1.plot(t_ms, result.contact_force[:, b], lw=0.8, label=f"blade {b}")
     cut = result.cuts
@@ -61,7 +65,28 @@ def contact_force_plot(result, path) -> Path:
         ax2.text(0.5, 0.5, "no contact in this run", ha="center", va="center",
                  transform=ax2.transAxes)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.png")
-    fig.savefig(tmp, dpi=120)
-    plt.close(fig)
+    fig.savefig(tmp, dpi=FIGURE_DPI)
     os.replace(tmp, path)
     return path
+
+
+def contact_force_plot_in_background(result, path):
+    """Start :func:`contact_force_plot` in a forked process, so that importing
+    matplotlib and drawing overlap whatever the caller writes meanwhile; returns a
+    function that waits for it and raises if it failed. Where processes cannot be
+    forked, plots at once."""
+    import multiprocessing
+
+    if "fork" not in multiprocessing.get_all_start_methods():
+        contact_force_plot(result, path)
+        return lambda: None
+    proc = multiprocessing.get_context("fork").Process(
+        target=contact_force_plot, args=(result, path), name="contact-force plot")
+    proc.start()
+
+    def wait():
+        proc.join()
+        if proc.exitcode != 0:
+            raise RuntimeError(f"the contact-force plot {path} failed (exit code "
+                               f"{proc.exitcode}; its traceback is above)")
+    return wait

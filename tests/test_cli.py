@@ -88,3 +88,17 @@ def test_unstable_run_exits_3_and_keeps_what_was_recorded(tmp_path):
     assert s["complete"] is False
     assert "non-finite" in s["message"] or "energy rose" in s["message"]
     assert (out / "result.h5").is_file() and (out / "contact_force.png").is_file()
+
+
+def test_a_failed_plot_is_reported_not_lost(default_result, tmp_path):
+    """The contact-force plot runs beside the writers; if it fails, waiting for it
+    raises (and no plot file is left)."""
+    from stalkdem.plotting import contact_force_plot_in_background
+    target = tmp_path / "no such folder" / "contact_force.png"
+    wait = contact_force_plot_in_background(default_result, target)
+    with pytest.raises(RuntimeError, match="contact-force plot"):
+        wait()
+    assert not target.exists()
+    ok = tmp_path / "contact_force.png"
+    contact_force_plot_in_background(default_result, ok)()
+    assert ok.stat().st_size > 10_000
