@@ -53,31 +53,29 @@ def _publish(tmp: Path, outdir: Path) -> None:
             os.replace(entry, target)
 
 
-def _write_outputs(result, outdir: Path, names) -> None:
-    from .plotting import contact_force_plot_in_background
+def _write_outputs(result, outdir: Path, names, plot=None) -> None:
+    """Write summary, contact-force plot and the named writers' outputs into a
+    temporary folder beside ``outdir``, then put it in place (nothing half-written is
+    left). ``plot``: a started :class:`~stalkdem.plotting.BackgroundPlot`."""
+    from .plotting import BackgroundPlot
+    plot = plot or BackgroundPlot()
     outdir = outdir.resolve()
     outdir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.partial-", dir=outdir.parent))
-    wait_plot = None
     try:
         available = writers()
         for name in names:
             if name not in available:
                 raise RuntimeError(f"writer '{name}' is not installed (have: "
                                    f"{', '.join(sorted(available)) or 'none'})")
-        wait_plot = contact_force_plot_in_background(result, tmp / "contact_force.png")
+        plot.draw(result, tmp / "contact_force.png")
         (tmp / "summary.json").write_text(json.dumps(result.summary(), indent=2))
         for name in names:
             available[name].load()(result, tmp)
-        wait_plot, wait = None, wait_plot
-        wait()
+        plot.wait()
         _publish(tmp, outdir)
     finally:
-        if wait_plot is not None:   # a writer failed: let the plot finish, then clean up
-            try:
-                wait_plot()
-            except RuntimeError:
-                pass
+        plot.cancel()   # after wait(): nothing left to do; after a failure: stops it
         shutil.rmtree(tmp, ignore_errors=True)
 
 
@@ -87,6 +85,7 @@ def _cmd_scene(args) -> int:
 
 
 def _cmd_run(args) -> int:
+    from .plotting import BackgroundPlot
     from .run import InstabilityError, simulate
     try:
         scene = load_scene(args.scene) if args.scene else presets.PRESETS[args.preset]()
@@ -95,13 +94,17 @@ def _cmd_run(args) -> int:
         return EXIT_BAD_INPUT
     names = () if args.no_export else DEFAULT_WRITERS
     status = 0
+    plot = BackgroundPlot()   # imports matplotlib while the run goes on
     try:
         result = simulate(scene, progress=not args.quiet and None)
     except InstabilityError as exc:
         print(f"stalkdem: error: {exc}", file=sys.stderr)
         result, status = exc.result, EXIT_UNSTABLE
         names = [n for n in names if n == "hdf5"]
-    _write_outputs(result, Path(args.output), names)
+    except BaseException:
+        plot.cancel()
+        raise
+    _write_outputs(result, Path(args.output), names, plot)
     if not args.quiet:
         print(result)
         print(f"  written to {Path(args.output).resolve()}")

@@ -70,23 +70,57 @@ def contact_force_plot(result, path) -> Path:
     return path
 
 
-def contact_force_plot_in_background(result, path):
-    """Start :func:`contact_force_plot` in a forked process, so that importing
-    matplotlib and drawing overlap whatever the caller writes meanwhile; returns a
-    function that waits for it and raises if it failed. Where processes cannot be
-    forked, plots at once."""
-    import multiprocessing
+class BackgroundPlot:
+    """The contact-force plot in a forked process started early (say, before the run),
+    so that importing matplotlib overlaps the run and drawing overlaps the writers:
+    ``plot = BackgroundPlot()``, later ``plot.draw(result, path)`` and ``plot.wait()``
+    (raises if the plot failed), or ``plot.cancel()``. Where processes cannot be forked
+    it draws in this process, in ``draw``."""
 
-    if "fork" not in multiprocessing.get_all_start_methods():
-        contact_force_plot(result, path)
-        return lambda: None
-    proc = multiprocessing.get_context("fork").Process(
-        target=contact_force_plot, args=(result, path), name="contact-force plot")
-    proc.start()
+    def __init__(self):
+        import multiprocessing
 
-    def wait():
-        proc.join()
-        if proc.exitcode != 0:
-            raise RuntimeError(f"the contact-force plot {path} failed (exit code "
-                               f"{proc.exitcode}; its traceback is above)")
-    return wait
+        self._proc = self._conn = None
+        if "fork" in multiprocessing.get_all_start_methods():
+            ctx = multiprocessing.get_context("fork")
+            self._conn, child = ctx.Pipe()
+            self._proc = ctx.Process(target=self._serve, args=(child,),
+                                     name="contact-force plot")
+            self._proc.start()
+            child.close()
+
+    @staticmethod
+    def _serve(conn):
+        import matplotlib.figure  # noqa: F401  (the slow import, while the run goes on)
+        job = conn.recv()
+        if job is not None:
+            contact_force_plot(*job)
+
+    def draw(self, result, path):
+        if self._proc is None:
+            contact_force_plot(result, path)
+        else:
+            self._conn.send((result, path))
+        self._path = path
+
+    def cancel(self):
+        if self._proc is not None and self._proc.is_alive():
+            try:
+                self._conn.send(None)
+            except OSError:
+                pass
+        self._join()
+
+    def wait(self):
+        code = self._join()
+        if code not in (None, 0):
+            raise RuntimeError(f"the contact-force plot {getattr(self, '_path', '')} failed "
+                               f"(exit code {code}; its traceback is above)")
+
+    def _join(self):
+        if self._proc is None:
+            return None
+        self._proc.join()
+        self._conn.close()
+        code, self._proc = self._proc.exitcode, None
+        return code

@@ -91,14 +91,20 @@ def test_unstable_run_exits_3_and_keeps_what_was_recorded(tmp_path):
 
 
 def test_a_failed_plot_is_reported_not_lost(default_result, tmp_path):
-    """The contact-force plot runs beside the writers; if it fails, waiting for it
-    raises (and no plot file is left)."""
-    from stalkdem.plotting import contact_force_plot_in_background
+    """The contact-force plot runs in a process of its own; if it fails, waiting for it
+    raises (and no plot file is left); cancelled, it draws nothing."""
+    from stalkdem.plotting import BackgroundPlot
     target = tmp_path / "no such folder" / "contact_force.png"
-    wait = contact_force_plot_in_background(default_result, target)
+    plot = BackgroundPlot()
+    plot.draw(default_result, target)
     with pytest.raises(RuntimeError, match="contact-force plot"):
-        wait()
+        plot.wait()
     assert not target.exists()
     ok = tmp_path / "contact_force.png"
-    contact_force_plot_in_background(default_result, ok)()
+    plot = BackgroundPlot()
+    plot.draw(default_result, ok)
+    plot.wait()
     assert ok.stat().st_size > 10_000
+    plot = BackgroundPlot()
+    plot.cancel()
+    assert not any(tmp_path.glob("*.tmp.png"))
