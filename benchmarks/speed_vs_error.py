@@ -348,6 +348,9 @@ def main(argv=None):
     p.add_argument("--no-peers", action="store_true")
     p.add_argument("--readme-only", action="store_true",
                    help="only write the last full run's headline into the README")
+    p.add_argument("--report-only", action="store_true",
+                   help="rewrite the table, chart and headline from the last run's "
+                        "measurements (results/speed_vs_error_raw.json), measuring nothing")
     p.add_argument("--budget", type=float, default=30.0,
                    help="skip a setting whose estimated wall time exceeds this (s)")
     args = p.parse_args(argv)
@@ -356,6 +359,13 @@ def main(argv=None):
                             category=RuntimeWarning)
     if args.readme_only:
         update_readme()
+        return
+    if args.report_only:
+        out = Path(args.out)
+        raw = load_raw(out / "speed_vs_error_raw.json")
+        write_report(out, **report_args(raw))
+        if not raw["quick"] and out == HERE / "results":
+            update_readme()
         return
     BUDGET = args.budget if not args.quick else 5.0
     elements = [5, 10] if args.quick else [5, 10, 20, 40, 80, 160, 320]
@@ -409,14 +419,54 @@ def main(argv=None):
     seed3 = cut_numbers(seed_run)
     peers_rows, versions = ({}, {"peers": "not run"}) if args.no_peers else \
         run_peers(elements if not args.quick else [5], args.quick)
-    write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, elements,
-                 models, args.quick, time.time() - t_start)
+    raw = {"ours": ours, "peers": peers_rows, "versions": versions, "ref3": ref3,
+           "conv3": conv3, "seed3": seed3, "factors": factors, "elements": elements,
+           "models": models, "quick": args.quick, "elapsed": time.time() - t_start,
+           "written": time.time()}
+    save_raw(out / "speed_vs_error_raw.json", raw)
+    write_report(out, **report_args(raw))
     if not args.quick and out == HERE / "results":
         update_readme()
 
 
+def save_raw(path, raw):
+    """Every measured row, so that the report can be rewritten (--report-only) without
+    measuring again; tuple keys are joined with '|'."""
+    def keyed(d):
+        return {"|".join(map(str, k)) if isinstance(k, tuple) else str(k):
+                keyed(v) if isinstance(v, dict) and k not in ("errors",) else v
+                for k, v in d.items()}
+    data = dict(raw, ours={k: keyed(v) for k, v in keyed(raw["ours"]).items()},
+                peers=keyed(raw["peers"]))
+    path.write_text(json.dumps(data, indent=1, default=float))
+
+
+def load_raw(path):
+    data = json.loads(Path(path).read_text())
+
+    def factor(f):
+        return f if f == PEER_RULE else float(f)
+    ours = {}
+    for k, rows in data["ours"].items():
+        pb, m, f = k.split("|")
+        ours[(pb, m, factor(f))] = {int(n): r for n, r in rows.items()}
+    peers = {}
+    for k, r in data["peers"].items():
+        code, pb, n = k.split("|")
+        peers[(code, pb, int(n))] = r
+    ref3 = {m: (int(v[0]), v[1], factor(v[2])) for m, v in data["ref3"].items()}
+    return dict(data, ours=ours, peers=peers, ref3=ref3,
+                factors=[factor(f) for f in data["factors"]])
+
+
+def report_args(raw):
+    return {k: raw[k] for k in ("ours", "versions", "ref3", "conv3", "seed3", "factors",
+                                 "elements", "models", "quick", "elapsed")} | \
+        {"peers_rows": raw["peers"], "written": raw.get("written")}
+
+
 def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, elements,
-                 models, quick, elapsed):
+                 models, quick, elapsed, written=None):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -443,7 +493,7 @@ def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, e
             if pts:
                 families[(code, problem)] = [pts]
                 fronts[(code, problem)] = pareto(pts)
-    now = datetime.datetime.now().astimezone()
+    now = datetime.datetime.fromtimestamp(written or time.time()).astimezone()
     lines = [f"# Speed against error{' (quick)' if quick else ''}", "",
              f"Written by `benchmarks/speed_vs_error.py{' --quick' if quick else ''}` on "
              f"{now:%Y-%m-%d %H:%M %Z}, {elapsed / 60:.1f} min. Machine: "
@@ -473,11 +523,14 @@ def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, e
               "|---|---|---|---|---|---|---|---|"]
     headline = {}
     for problem in titles:
-        for target in (1e-2, 1e-3):
+        for target in HEADLINE_ERRORS.get(problem, HEADLINE_ERRORS["*"]):
             best = best_auto = None
             for (pb, m, f), rows in ours.items():
                 if pb != problem:
                     continue
+                if problem == "3" and not (conv3.get(m) is not None
+                                           and conv3[m] <= target):
+                    continue   # that error is below what its reference is sure of
                 fam = [(r["wall_per_sim_s"], r.get("error")) for n, r in
                        sorted(rows.items()) if "skipped" not in r]
                 c = family_cost_at(fam, target)
@@ -489,7 +542,10 @@ def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, e
                 if f != PEER_RULE and (best_auto is None or c < best_auto[0]):
                     best_auto = (c, label)
             cells = [problem, f"{target:.1%}", fmt(best[0]) if best else "n/r",
-                     best[1] if best else "-"]
+                     best[1] if best else ("-" if problem != "3" else
+                                           "below what its references are converged "
+                                           "to (" + ", ".join(f"{m} {v:.1%}" for m, v in
+                                                             conv3.items()) + ")")]
             pcs = {}
             for code in ("YADE", "PyElastica"):
                 if problem == "3":
@@ -641,6 +697,9 @@ def update_readme(json_path=None):
 
 
 BUDGET = 60.0
+#: the errors the headline reports, per problem ("*": the others); problem 3 is
+#: measured against a reference converged only to about a percent
+HEADLINE_ERRORS = {"*": (1e-2, 1e-3), "3": (5e-2, 2e-2)}
 #: a run longer than this (s) is timed once, not repeated
 SINGLE_RUN_SECONDS = 5.0
 
