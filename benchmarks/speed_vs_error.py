@@ -658,7 +658,7 @@ def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, e
         ax.set_xlabel("relative error")
         ax.set_ylabel("wall time per simulated second [s]")
         ax.set_title(titles[problem].split(":")[0] + ": " +
-                     titles[problem].split(":")[1].split("(")[0].strip(), fontsize=9)
+                     titles[problem].split(":")[1].split(" (")[0].strip(), fontsize=9)
         ax.axvline(1e-2, color="0.7", lw=0.6, ls=":")
         ax.axvline(1e-3, color="0.7", lw=0.6, ls=":")
         ax.legend(fontsize=7)
