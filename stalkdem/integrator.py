@@ -205,7 +205,8 @@ def step(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_poi
          G, U_joint, table, acc, cuts, peak, scratch, damped, dt):
     """Advance the state (c, t, v, w, intact, G, table, acc, cuts, peak) by one step dt.
     G, table and acc must hold the forces of the current state on entry; ``scratch``
-    is a work array of shape (E, 2)."""
+    is a work array of shape (E, 2); ``damped`` False skips the damping sub-steps (a
+    model with no damper at all)."""
     h = 0.5 * dt
     n = c.shape[0]
     if damped and damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping,
