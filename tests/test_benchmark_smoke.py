@@ -20,3 +20,19 @@ def test_quick_benchmark_writes_table_and_chart(tmp_path):
     assert rows and all("skipped" not in r for r in rows[:2])
     png = tmp_path / "speed_vs_error.png"
     assert png.is_file() and png.stat().st_size > 10_000
+    # the peers' step rule (0.9 x the bisected stable step) is above dt = auto, which is
+    # 0.7 x a bound that lies below the stable step
+    dts = {}
+    for line in md.split("## Problem 2")[0].splitlines():
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if line.startswith("| stalkdem | rigid") and cells[4] != "-":
+            dts[(cells[2], int(cells[3]))] = float(cells[4])
+    for n in (5, 10):
+        assert dts[("0.9x stable", n)] > dts[("1 auto", n)], dts
+    # the report is rewritten from the saved measurements alone, identically
+    p = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "speed_vs_error.py"),
+                        "--report-only", "--out", str(tmp_path)], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-3000:]
+    again = (tmp_path / "speed_vs_error.md").read_text()
+    assert again.splitlines()[3:] == md.splitlines()[3:]
