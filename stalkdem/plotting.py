@@ -41,12 +41,16 @@ def contact_force_plot(result, path) -> Path:
         ax1.plot(t_ms, result.contact_force[:, b], lw=0.8, label=f"blade {b}")
     cut = result.cuts
     if len(cut):
-        ax1.plot(cut[:, 0] * 1e3, cut[:, 3], "kx", ms=5, label="cuts")
+        ax1.plot(cut[:, 0] * 1e3, cut[:, 3], "kx", ms=5,
+                 label="force at each cut (every step)")
     ax1.axhline(result.scene.cut.force, color="0.5", ls=":", lw=0.8,
                 label="cutting force")
     ax1.set_xlabel("time [ms]")
     ax1.set_ylabel("contact force F_z on the stalk [N]")
-    ax1.set_title("Contact force, every blade pass")
+    every = max(1, int(round(result.scene.simulation.record_interval / result.dt)))
+    ax1.set_title("Contact force, every blade pass (curve: every "
+                  + ("step" if every == 1 else f"{every} steps") + "; exact peak "
+                  f"{float(np.max(result.peak_force, initial=0.0)):.1f} N)")
     ax1.legend(fontsize=8, ncol=3)
     win = _first_contact_window(result)
     if win is not None:
