@@ -56,8 +56,10 @@ SLIDING_VELOCITY_SCALE = 1e-3  # m/s
 STEP_SAFETY = 0.7
 #: Simulated time of the default scene: about 11 blade passes of 5.26 ms.
 DURATION = 0.06  # s
-#: Interval of the recorded time series.
-RECORD_INTERVAL = 1e-5  # s
+#: Interval of the recorded time series: short enough that the default scene (dt about
+#: 5.5e-6 s) records every step, so that the contact-force curve shows every pass's peak
+#: (a blade's contact lasts a few steps); about 0.1 MB per ms of the default scene.
+RECORD_INTERVAL = 5e-6  # s
 #: Interval of the saved full states (for VTK frames and resuming).
 FRAME_INTERVAL = 1e-3  # s
 #: Standard gravity, acting in -y.
