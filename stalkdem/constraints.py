@@ -59,9 +59,9 @@ def _inv3(m, out):
 def factor(t, mass, active, Dinv, Lm, tmp, Off):
     """Block Thomas factorisation of K at axes t: Dinv[j] = (reduced diagonal)^-1,
     Lm[j] = K_j,j-1 Dinv[j-1], Off[j] = K_j,j+1 (through element j, zero where either
-    joint is inactive). Inactive joints get identity rows. tmp: (3, 3, 3)."""
+    joint is inactive). Inactive joints get identity rows. tmp: (2, 3, 3) scratch."""
     n = t.shape[0]
-    D, O, X = tmp[0], tmp[1], tmp[2]
+    D, X = tmp[0], tmp[1]
     for j in range(n):
         if j + 1 < n and active[j] and active[j + 1]:
             _blocks(t, mass, j, Off[j], 1)
@@ -126,13 +126,13 @@ def solve(active, Dinv, Lm, Off, r, x):
 
 
 @njit(cache=True, error_model="numpy")
-def apply_impulses(lam, active, t, mass, inertia, length, v, w, scale):
-    """Add the velocity change of impulses scale*lam (at B_j +, at A_j -) to v, w."""
+def apply_impulses(lam, active, t, mass, inertia, length, v, w):
+    """Add the velocity change of impulses lam (at B_j +, at A_j -) to v, w."""
     n = t.shape[0]
     for j in range(n):
         if not active[j]:
             continue
-        lx, ly, lz = scale * lam[j, 0], scale * lam[j, 1], scale * lam[j, 2]
+        lx, ly, lz = lam[j, 0], lam[j, 1], lam[j, 2]
         # element j, at its bottom end (arm -a t)
         a = 0.5 * length[j]
         im, k = 1.0 / mass[j], a / inertia[j]
@@ -208,7 +208,7 @@ def project_velocities(v, w, t, mass, inertia, length, active, Dinv, Lm, tmp, Of
         for d in range(3):
             r[j, d] = -r[j, d]
     solve(active, Dinv, Lm, Off, r, x)
-    apply_impulses(x, active, t, mass, inertia, length, v, w, 1.0)
+    apply_impulses(x, active, t, mass, inertia, length, v, w)
 
 
 @njit(cache=True, error_model="numpy")
@@ -222,7 +222,7 @@ def position_stage(c, t, v, w, mass, inertia, length, active, base_point, dt, Di
     n = c.shape[0]
     lmin = length.min()
     # warm start: the previous step's impulses (lam), then corrections added to them
-    apply_impulses(lam, active, t, mass, inertia, length, v, w, 1.0)
+    apply_impulses(lam, active, t, mass, inertia, length, v, w)
     for it in range(CONSTRAINT_MAX_ITERATIONS):
         # drift a copy with the current velocities
         for e in range(n):
@@ -237,7 +237,7 @@ def position_stage(c, t, v, w, mass, inertia, length, active, base_point, dt, Di
             for d in range(3):
                 r[j, d] = -r[j, d] / dt
         solve(active, Dinv, Lm, Off, r, x)
-        apply_impulses(x, active, t, mass, inertia, length, v, w, 1.0)
+        apply_impulses(x, active, t, mass, inertia, length, v, w)
         for j in range(n):
             for d in range(3):
                 lam[j, d] += x[j, d]

@@ -13,6 +13,8 @@ energy the dampers dissipate, booked exactly.
 """
 from numba import njit
 
+from .vec import remove_spin
+
 
 @njit(cache=True, error_model="numpy")
 def damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping, h, work):
@@ -58,8 +60,5 @@ def damping_substep(w, v, t, inertia, mass, c_b, intact, global_damping, h, work
             w[e, d] -= cp[e] * w[e + 1, d]
     # a thin rod has no spin about its own axis
     for e in range(n):
-        wt = w[e, 0] * t[e, 0] + w[e, 1] * t[e, 1] + w[e, 2] * t[e, 2]
-        w[e, 0] -= wt * t[e, 0]
-        w[e, 1] -= wt * t[e, 1]
-        w[e, 2] -= wt * t[e, 2]
+        remove_spin(t, w, e)
     return True

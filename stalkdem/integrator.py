@@ -33,19 +33,12 @@ from .layout import (A_D_CDAMP, A_D_CSLIDE, A_D_DAMPERS, A_KINETIC, A_STEPS, A_T
                      A_U_BONDS, A_U_CONTACT, A_U_GRAVITY, A_W_DRIVE, A_W_KNIFE,
                      A_W_LOADS, A_W_STALK, CT_FZ, CT_PDAMP, CT_PDRIVE, CT_PKNIFE,
                      CT_PSLIDE)
-from .vec import cross, rotated
+from .vec import cross, remove_spin, rotated
 
 #: force classes in G[k]: 0 springs and gravity (conservative), 1 blade contact,
 #: 2 point loads
 K_SPRING, K_CONTACT, K_LOAD = 0, 1, 2
 N_CLASSES = 3
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def rotate_axis(t, w, dt, e):
-    """Rotate unit axis t[e] by the angle |w| dt about w (Rodrigues), renormalised."""
-    t[e, 0], t[e, 1], t[e, 2] = rotated(t[e, 0], t[e, 1], t[e, 2], w[e, 0], w[e, 1],
-                                        w[e, 2], dt)
 
 
 @njit(cache=True, error_model="numpy")
@@ -128,11 +121,9 @@ def _drift_element(c, t, v, w, dt, e):
     c[e, 0] += dt * v[e, 0]
     c[e, 1] += dt * v[e, 1]
     c[e, 2] += dt * v[e, 2]
-    rotate_axis(t, w, dt, e)
-    wt = w[e, 0] * t[e, 0] + w[e, 1] * t[e, 1] + w[e, 2] * t[e, 2]
-    w[e, 0] -= wt * t[e, 0]
-    w[e, 1] -= wt * t[e, 1]
-    w[e, 2] -= wt * t[e, 2]
+    t[e, 0], t[e, 1], t[e, 2] = rotated(t[e, 0], t[e, 1], t[e, 2], w[e, 0], w[e, 1],
+                                        w[e, 2], dt)
+    remove_spin(t, w, e)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -279,10 +270,7 @@ def step_rigid(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b,
         for d in range(3):
             c[e, d] = c1[e, d]
             t[e, d] = t1[e, d]
-        wt = w[e, 0] * t[e, 0] + w[e, 1] * t[e, 1] + w[e, 2] * t[e, 2]
-        w[e, 0] -= wt * t[e, 0]
-        w[e, 1] -= wt * t[e, 1]
-        w[e, 2] -= wt * t[e, 2]
+        remove_spin(t, w, e)
     cut_now, old, new = _forces_and_cuts(
         c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_point,
         base_tangent, gravity, global_damping, load_elem, load_force, rotor, contact, G,
@@ -328,7 +316,7 @@ def advance(c, t, v, w, mass, inertia, length, intact, k_n, k_s, k_b, c_b, base_
     n = c.shape[0]
     last = n - 1
     scratch = np.empty((n, 2))
-    cs = (np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty((3, 3, 3)),
+    cs = (np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty((2, 3, 3)),
           np.empty((n, 3, 3)), np.zeros((n, 3)), np.empty((n, 3)), np.empty((n, 3)),
           np.empty((n, 3)), np.empty((n, 3)))
     # no damper at all (global or bending): the damping sub-steps are skipped

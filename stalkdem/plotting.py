@@ -32,6 +32,8 @@ def contact_force_plot(result, path) -> Path:
     atomically (temporary file, then rename)."""
     from matplotlib.figure import Figure   # no pyplot: no GUI backend, no global state
 
+    from .run import record_every
+
     path = Path(path)
     t_ms = result.time * 1e3
     fig = Figure(figsize=(8, 7))
@@ -47,7 +49,7 @@ def contact_force_plot(result, path) -> Path:
                 label="cutting force")
     ax1.set_xlabel("time [ms]")
     ax1.set_ylabel("contact force F_z on the stalk [N]")
-    every = max(1, int(round(result.scene.simulation.record_interval / result.dt)))
+    every = record_every(result.scene.simulation.record_interval, result.dt)
     ax1.set_title("Contact force, every blade pass (curve: every "
                   + ("step" if every == 1 else f"{every} steps") + "; exact peak "
                   f"{float(np.max(result.peak_force, initial=0.0)):.1f} N)")

@@ -30,6 +30,11 @@ CHUNK_SECONDS = 0.25
 ENERGY_CHECK_FLOOR = 1e-15
 
 
+def record_every(record_interval: float, dt: float) -> int:
+    """Steps between two records of the time series (at least one)."""
+    return max(1, int(round(record_interval / dt)))
+
+
 class InstabilityError(RuntimeError):
     """The run went unstable; ``result`` holds what was recorded up to then."""
 
@@ -87,7 +92,7 @@ def simulate(scene: Scene, progress: bool | None = None, state: State | None = N
                           f"{bound:.4g} s; the run may go unstable", RuntimeWarning,
                           stacklevel=2)
     nsteps = max(0, int(math.ceil((sim.duration - state.time) / dt - 1e-9)))
-    rec_every = max(1, int(round(sim.record_interval / dt)))
+    rec_every = record_every(sim.record_interval, dt)
     # frames on record steps, so that a run resumed from a frame carries exact works
     frame_every = rec_every * max(1, int(round(sim.frame_interval / (dt * rec_every))))
     n, nb = model.elements, model.blades

@@ -41,9 +41,18 @@ def rotated(tx, ty, tz, wx, wy, wz, dt):
             1.0 / 362880.0 - a2 * (1.0 / 39916800.0))))))
     else:
         ca, sa = math.cos(ang), math.sin(ang)
-    cx, cy, cz = ky * tz - kz * ty, kz * tx - kx * tz, kx * ty - ky * tx
+    cx, cy, cz = cross(kx, ky, kz, tx, ty, tz)
     kd = (kx * tx + ky * ty + kz * tz) * (1.0 - ca)
     nx, ny, nz = tx * ca + cx * sa + kx * kd, ty * ca + cy * sa + ky * kd, \
         tz * ca + cz * sa + kz * kd
     nn = math.sqrt(nx * nx + ny * ny + nz * nz)
     return nx / nn, ny / nn, nz / nn
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def remove_spin(t, w, e):
+    """Drop the part of w[e] along the axis t[e]: a thin rod has no spin about itself."""
+    wt = w[e, 0] * t[e, 0] + w[e, 1] * t[e, 1] + w[e, 2] * t[e, 2]
+    w[e, 0] -= wt * t[e, 0]
+    w[e, 1] -= wt * t[e, 1]
+    w[e, 2] -= wt * t[e, 2]

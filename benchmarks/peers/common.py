@@ -140,6 +140,14 @@ def rel_err(value, ref):
     return float(value / ref - 1.0)
 
 
+def static_errors(tip, shortening, rotation, ref):
+    """Relative errors of a relaxed static shape against the problem's references."""
+    return {"error_tip": rel_err(tip, ref["tip_deflection"]),
+            "error_shortening": rel_err(shortening, ref["axial_shortening"]),
+            "error_rotation": rel_err(rotation, ref["tip_rotation"]),
+            "error_tip_vs_linear": rel_err(tip, ref["tip_deflection_linear"])}
+
+
 def bisect_stable_dt(is_stable, dt_guess, rel_tol=2e-3, max_iter=40):
     """Largest dt for which ``is_stable(dt)`` is True, by bracketing and bisection.
 

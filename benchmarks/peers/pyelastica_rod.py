@@ -249,10 +249,7 @@ def run(problem, elements, repeats=3, safety=C.SAFETY, dt=None, record=1.0, segm
         res.update(_relax(r, ref["load"], 1e-8, max_sim=5.0))
         z, s, th = r.tip()
         res.update({"tip_deflection": z, "axial_shortening": s, "tip_rotation_last_element": th,
-                    "error_tip": C.rel_err(z, ref["tip_deflection"]),
-                    "error_shortening": C.rel_err(s, ref["axial_shortening"]),
-                    "error_rotation": C.rel_err(th, ref["tip_rotation"]),
-                    "error_tip_vs_linear": C.rel_err(z, ref["tip_deflection_linear"])})
+                    **C.static_errors(z, s, th, ref)})
         r.zero_velocities()
         res.update(_timed(r, repeats, segment_wall))
         res["errors"] = {"tip": res["error_tip"]}

@@ -324,10 +324,7 @@ def main():
         res.update(relax(ch, P, opts["drag"], tol, max_sim=10.0))
         z, s, th = ch.tip_state()
         res.update({"tip_deflection": z, "axial_shortening": s, "tip_rotation": th,
-                    "error_tip": C.rel_err(z, ref["tip_deflection"]),
-                    "error_shortening": C.rel_err(s, ref["axial_shortening"]),
-                    "error_rotation": C.rel_err(th, ref["tip_rotation"]),
-                    "error_tip_vs_linear": C.rel_err(z, ref["tip_deflection_linear"])})
+                    **C.static_errors(z, s, th, ref)})
         # undamped stepping from rest, load kept
         ch.zero_velocities()
         res.update(timed_segments(ch, opts["repeats"], opts["segment"]))
