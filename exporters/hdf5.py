@@ -86,15 +86,17 @@ def _columns(prefix: str, size_name: str) -> list[str]:
 
 _CT_UNITS = {"ELEMENT": "-", "S": "-", "DEPTH": "m", "FZ": "N", "FSPRING": "N",
              "FDAMPER": "N", "FT": "N", "TORQUE": "N*m", "MX": "m", "MY": "m", "MZ": "m",
-             "PKNIFE": "W", "PDRIVE": "W", "PSTALK": "W", "PDAMP": "W", "PSLIDE": "W"}
+             "PKNIFE": "W", "PDRIVE": "W", "PSTALK": "W", "PDAMP": "W", "PSLIDE": "W",
+             "SIDE": "-", "SIDE_EDGE": "-", "KIND": "-"}
 _ACC_UNITS = {"TIME": "s", "STEPS": "-", "NCUTS": "-"}  # every other slot: J
-_CUT_UNITS = {"TIME": "s", "JOINT": "-", "BLADE": "-", "FORCE": "N", "Y": "m"}
+_CUT_UNITS = {"TIME": "s", "JOINT": "-", "BLADE": "-", "FORCE": "N", "Y": "m",
+              "DAMPER": "N"}
 _ROTOR_UNITS = {"BLADES": "-", "OMEGA": "rad/s", "PHASE0": "rad", "HUB": "m",
                 "RADIUS": "m", "SHAFT_X": "m", "SHAFT_Y": "m", "SHAFT_Z": "m",
                 "ADVANCE": "m/s"}
 _CONTACT_UNITS = {"SPRING": "N/m", "DAMPER": "N*s/m", "YFRAC": "-", "XTOL": "m",
                   "MAXPEN": "m", "VSLIDE": "m/s", "CUT_FORCE": "N", "CUT_ON": "-",
-                  "REARM": "s"}
+                  "REARM": "s", "LAW": "- (0 seed, 1 passive)", "RESOLVE": "-"}
 
 
 def _table(prefix, size_name, units, default="?"):

@@ -31,9 +31,9 @@ import math
 
 from numba import njit
 
-from .defaults import CONTACT_ONSET_STEPS
+from .defaults import CONTACT_NEAR_STEPS, CONTACT_ONSET_STEPS
 from .geometry import element_end, point_velocity
-from .layout import (C_DAMPER, C_MAXPEN, C_SPRING, C_VSLIDE, C_XTOL, C_YFRAC,
+from .layout import (C_DAMPER, C_MAXPEN, C_RESOLVE, C_SPRING, C_VSLIDE, C_XTOL, C_YFRAC,
                      CT_DEPTH, CT_ELEMENT, CT_FDAMPER, CT_FSPRING, CT_FT, CT_FZ, CT_MX,
                      CT_MY, CT_MZ, CT_PDAMP, CT_PDRIVE, CT_PKNIFE, CT_PSLIDE, CT_PSTALK,
                      CT_S, CT_TORQUE, R_ADVANCE, R_BLADES, R_OMEGA, R_RADIUS)
@@ -95,6 +95,24 @@ def onset_depth(m, dt):
     r = m.rotor
     speed = abs(r[R_OMEGA]) * r[R_RADIUS] + abs(r[R_ADVANCE])
     return min(m.contact[C_MAXPEN], CONTACT_ONSET_STEPS * speed * dt)
+
+
+@njit(cache=True, error_model="numpy")
+def contact_step(m, dt, stalk_speed):
+    """The step a run takes while a blade is near the stalk, and the distance within
+    which a blade counts as near (:mod:`stalkdem.proximity`), for the stalk's fastest
+    point moving at ``stalk_speed``: the relative speed of the blade's fastest point
+    and the stalk's is at most v = |omega| R + |advance| + stalk_speed; near the stalk a
+    step moves by at most contact[C_RESOLVE] times the stalk's thinnest radius at v
+    (never more than dt), and a blade is near within CONTACT_NEAR_STEPS steps of dt at
+    v. (dt, 0) when the model resolves no contact (C_RESOLVE = 0, no rotor)."""
+    r = m.rotor
+    speed = abs(r[R_OMEGA]) * r[R_RADIUS] + abs(r[R_ADVANCE])
+    res = m.contact[C_RESOLVE]
+    if res <= 0.0 or speed == 0.0 or r[R_BLADES] == 0.0:
+        return dt, 0.0
+    v = speed + stalk_speed
+    return min(dt, res * m.radius.min() / v), CONTACT_NEAR_STEPS * v * dt
 
 
 @njit(cache=True, error_model="numpy")

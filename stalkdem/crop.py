@@ -82,10 +82,6 @@ MAX_FLIGHT_TIME = 1.0  # s
 #: at the same position relative to their knife row get exactly the same local scene
 #: (the round-off of their crop times would otherwise differ in the last digits).
 PHASE_DECIMALS = 9
-#: A window's steps are a whole number: its duration is this fraction of a step beyond
-#: them (far above the round-off of the time, far below the run loop's 1e-9 step test),
-#: so that a window resumed after a reach check takes exactly the steps of one run.
-STEP_PAD = 1e-10
 #: Stalks per task handed to a worker process: at most this many, and at least eight
 #: tasks per worker, so that the last tasks balance the load.
 CHUNK_STALKS = 16
@@ -451,20 +447,23 @@ def run_stalk(scene: Scene, d: CropDraw, i: int):
     dt = _step(model, sim)
     every = record_every(sim.record_interval, dt)
 
-    def steps(seconds):   # whole record intervals, at least one
-        return every * max(1, math.ceil(seconds / (dt * every)))
+    def span(seconds):    # whole record intervals of the base step, at least one
+        return every * dt * max(1, math.ceil(seconds / (dt * every)))
 
     ro = local.rotor
     cap = (2.0 * ro.radius + START_CLEARANCE + float(d.length[i])
            + float(d.outer_radius[i])) / ro.advance_speed + MAX_FLIGHT_TIME
     first = _first_check(local, float(d.length[i]), float(d.outer_radius[i]),
                          float(model.length.max()))
-    sim.duration = (steps(max(first, pass_period(local))) + STEP_PAD) * dt
+    sim.duration = span(max(first, pass_period(local)))
     result, reach = None, True
     while True:
         try:
+            # each window ends on the first whole step past its end, so that a window
+            # resumed after a reach check goes on as one uninterrupted run would
             part = simulate(local, progress=False, model=model,
-                            state=None if result is None else result.final)
+                            state=None if result is None else result.final,
+                            land_on_end=False)
         except InstabilityError as exc:
             part = exc.result
         result = part if result is None else _joined(result, part)
@@ -476,7 +475,7 @@ def run_stalk(scene: Scene, d: CropDraw, i: int):
             break
         # look again at the next blade pass, or when the last segment in reach is out
         wait = min(wait, pass_period(local))
-        sim.duration = result.final.time + (steps(wait) + STEP_PAD) * dt
+        sim.duration = result.final.time + span(wait)
     result.origin = np.array([d.x[i], 0.0, d.z[i]])
     result.time_origin = float(d.time_origin[i])
     return result, _outcome(result, reach)

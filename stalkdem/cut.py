@@ -17,8 +17,8 @@ import math
 from numba import njit
 
 from .layout import (A_E_RELEASED, A_NCUTS, A_TIME, A_U_BONDS, C_CUT_FORCE, C_CUT_ON,
-                     C_REARM, CT_ELEMENT, CT_FZ, CT_MY, CUT_BLADE, CUT_FORCE, CUT_JOINT,
-                     CUT_TIME, CUT_Y)
+                     C_REARM, CT_ELEMENT, CT_FDAMPER, CT_FZ, CT_MY, CUT_BLADE, CUT_DAMPER,
+                     CUT_FORCE, CUT_JOINT, CUT_TIME, CUT_Y)
 
 
 @njit(cache=True, error_model="numpy")
@@ -56,6 +56,7 @@ def apply_cuts(contact, table, intact, U_joint, acc, cuts):
             cuts[n, CUT_BLADE] = b
             cuts[n, CUT_FORCE] = table[b, CT_FZ]
             cuts[n, CUT_Y] = table[b, CT_MY]
+            cuts[n, CUT_DAMPER] = table[b, CT_FDAMPER]
             acc[A_NCUTS] = n + 1
             broken += 1
     return broken

@@ -48,6 +48,15 @@ CONTACT_MAX_PENETRATION = 0.02  # m
 #: A new contact may start only within this many steps' travel of the fastest blade
 #: point past an element's line (the onset depth, set for each run from its step).
 CONTACT_ONSET_STEPS = 2.0
+#: A run's contact step: while a blade is near the stalk, its fastest point moves at
+#: most this fraction of the stalk's radius per step (the passive law's default; the
+#: seed law keeps the source's one step). Chosen so that the drive work, the energy per
+#: cut and the cut heights at dt = 'auto' are within 1 % of their values at a quarter
+#: of the step (tests/test_contact_step.py).
+CONTACT_RESOLUTION = 0.02
+#: A blade counts as near the stalk within this many of the run's steps of travel of
+#: its fastest point (so that it never reaches the stalk within one long step).
+CONTACT_NEAR_STEPS = 3.0
 #: Relative sliding speed below which the sign of the along-axis force is smoothed
 #: (F_t = f * |F_z| * v / sqrt(v^2 + v_s^2)), so that it is continuous at zero sliding.
 SLIDING_VELOCITY_SCALE = 1e-3  # m/s

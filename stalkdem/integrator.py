@@ -34,11 +34,13 @@ from numba import njit
 
 from .bonds import joint_forces
 from .constraints import position_stage, project_velocities
-from .contact import contact_forces, onset_depth
+from .contact import contact_forces, contact_step, onset_depth
+from .passive_contact import lever_step, passive_contact_forces
+from .proximity import blades_near, stalk_speed
 from .cut import apply_cuts
 from .damping import damping_substep
 from .geometry import add_force_at
-from .layout import (A_D_CDAMP, A_D_CSLIDE, A_D_DAMPERS, A_KINETIC, A_STEPS, A_TIME,
+from .layout import (C_LAW, A_D_CDAMP, A_D_CSLIDE, A_D_DAMPERS, A_KINETIC, A_STEPS, A_TIME,
                      A_U_BONDS, A_U_CONTACT, A_U_GRAVITY, A_W_DRIVE, A_W_KNIFE,
                      A_W_LOADS, A_W_PENDING, A_W_STALK, CT_FZ, CT_PDAMP, CT_PDRIVE, CT_PKNIFE,
                      CT_PSLIDE)
@@ -107,17 +109,44 @@ def load_forces(load_elem, load_force, length, t, G):
                      load_force[i, 0], load_force[i, 1], load_force[i, 2])
 
 
+#: markers of the joint model and of the contact law for the compiled functions: their
+#: number of dimensions is known when a function is compiled, so each model compiles
+#: only its own drift and contact law
+SPRING_JOINTS = np.zeros(0, dtype=np.int8)
+RIGID_JOINTS = np.zeros((0, 0), dtype=np.int8)
+SEED_LAW = np.zeros(0, dtype=np.int8)
+PASSIVE_LAW = np.zeros((0, 0), dtype=np.int8)
+
+
+def markers(m):
+    """(joints, law) markers of model m."""
+    return (RIGID_JOINTS if m.rigid_joints else SPRING_JOINTS,
+            PASSIVE_LAW if m.contact[C_LAW] == 1.0 else SEED_LAW)
+
+
 @njit(cache=True, error_model="numpy")
-def compute_forces(m, s, onset):
-    """All forces and torques of model m at state s's positions into s.G, the energies
-    into s.acc, as a step evaluates them (``onset``: the depth within which a new blade
-    contact may start)."""
+def _compute_forces(m, s, onset, law):
     _zero_class(s.G, -1)
     spring_forces(s.c, s.t, m.length, s.intact, m.k_n, m.k_s, m.k_b, m.base_point,
                   m.base_tangent, m.mass, m.gravity, s.G, s.U_joint, s.acc)
     load_forces(m.load_elem, m.load_force, m.length, s.t, s.G)
-    s.acc[A_U_CONTACT] = contact_forces(m.rotor, m.contact, s.acc[A_TIME], s.c, s.t, s.v,
-                                        s.w, m.length, s.intact, s.G, s.table, onset)
+    # (the marker's test is written here, not in a helper: numba folds it, and compiles
+    # only the law it names, for a function's own arguments)
+    if law.ndim == 2:
+        s.acc[A_U_CONTACT] = passive_contact_forces(
+            m.rotor, m.contact, s.acc[A_TIME], s.c, s.t, s.v, s.w, m.length, s.intact, s.G,
+            s.table, onset, 0.0, 0.0)
+    else:
+        s.acc[A_U_CONTACT] = contact_forces(
+            m.rotor, m.contact, s.acc[A_TIME], s.c, s.t, s.v, s.w, m.length, s.intact, s.G,
+            s.table, onset)
+
+
+def compute_forces(m, s, onset):
+    """All forces and torques of model m at state s's positions into s.G, the energies
+    into s.acc, as a step evaluates them (``onset``: the depth within which a new blade
+    contact may start)."""
+    _compute_forces(m, s, float(onset), markers(m)[1])
 
 
 @njit(cache=True, error_model="numpy")
@@ -200,20 +229,18 @@ def kinetic_energy(mass, inertia, v, w):
     return k
 
 
-#: markers of the joint model for the step loop: their number of dimensions is known
-#: when the loop is compiled, so each joint model compiles only its own drift
-SPRING_JOINTS = np.zeros(0, dtype=np.int8)
-RIGID_JOINTS = np.zeros((0, 0), dtype=np.int8)
-
-
 @njit(cache=True, error_model="numpy")
-def _advance(m, s, dt, nsteps, rec, joints):
-    """Take up to nsteps steps of dt (see the module doc), recording into ``rec``
-    (:mod:`stalkdem.recording`) at its interval of the run's step count. s.G, s.table
-    and s.acc must hold the forces of the current state on entry. ``joints``
-    (SPRING_JOINTS or RIGID_JOINTS) chooses the drift when the loop is compiled.
-    Returns the steps taken: fewer at a non-finite state, -(steps taken) - 1 when rigid
-    joints could not be held."""
+def _advance(m, s, dt, nsteps, rec, joints, law, until, stop_at):
+    """Take up to nsteps steps (see the module doc), no step past the time ``until``
+    (the step that reaches it is shortened to end on it) and none once the time has
+    reached ``stop_at`` (a frame to save: no step is shortened for it), recording into ``rec``
+    (:mod:`stalkdem.recording`) at its interval of the run's step count. A step is dt,
+    or the model's contact step while a blade is near the stalk (contact_step). s.G,
+    s.table and s.acc must hold the forces of the current state on entry. ``joints``
+    and ``law`` (:func:`markers`) choose the drift and the contact law when the loop is
+    compiled. Returns (steps taken, status): status 0 done (nsteps taken, ``until``
+    reached, or the record buffer full: call again), 1 the state became non-finite,
+    2 the rigid joints could not be held."""
     rigid = joints.ndim == 2
     # the structs' arrays, taken once (see above)
     c, t, v, w, intact, G, U_joint = s.c, s.t, s.v, s.w, s.intact, s.G, s.U_joint
@@ -230,11 +257,30 @@ def _advance(m, s, dt, nsteps, rec, joints):
     n = c.shape[0]
     wk = make_work(n)
     damp, tmp, r, x, c1, t1 = wk.damp, wk.tmp, wk.r, wk.x, wk.c1, wk.t1
-    onset = onset_depth(m, dt)
+    resolve = contact_step(m, dt, 0.0)[0] < dt      # the model resolves contacts
     # no damper at all (global or bending): the damping sub-steps are skipped
     damped = global_damping > 0.0 or (c_b.shape[0] > 0 and c_b.max() > 0.0)
-    h = 0.5 * dt
     for i in range(nsteps):
+        if every > 0 and rcount[0] >= rtime.shape[0]:
+            return i, 0          # the record buffer is full: the caller makes room
+        if acc[A_TIME] >= stop_at:
+            return i, 0
+        step = dt
+        if resolve:
+            near_dt, near_distance = contact_step(m, dt, stalk_speed(c, t, v, w, length))
+            if blades_near(rotor, contact, acc[A_TIME], c, t, length, intact, table,
+                           near_distance):
+                step = near_dt
+        if law.ndim == 2:
+            step = min(step, lever_step(table, dt))   # a contact on a long lever
+        remaining = until - acc[A_TIME]
+        last = remaining <= step * (1.0 + 1e-9)
+        if last:
+            step = remaining     # the step that reaches ``until`` ends on it
+            if step <= 0.0:
+                return i, 0
+        onset = onset_depth(m, step)
+        h = 0.5 * step
         # the dampers for dt/2 (with rigid joints and their projection back onto the
         # constraints: together they are the dampers' effect)
         if damped and damping_substep(w, v, t, intact, inertia, c_b, global_damping, h,
@@ -248,9 +294,9 @@ def _advance(m, s, dt, nsteps, rec, joints):
         if rigid:
             for e in range(n):
                 _kick_element(G, mass, inertia, t, v, w, h, e)
-            if position_stage(c, t, v, w, mass, inertia, length, intact, base_point, dt,
+            if position_stage(c, t, v, w, mass, inertia, length, intact, base_point, step,
                               Dinv, Lm, Off, lam, r, x, c1, t1) < 0:
-                return -(i + 1)
+                return i, 2
             for e in range(n):
                 pc, pl = _powers(G, v, w, e)
                 p_stalk += pc
@@ -265,17 +311,25 @@ def _advance(m, s, dt, nsteps, rec, joints):
                 pc, pl = _kick_element(G, mass, inertia, t, v, w, h, e)
                 p_stalk += pc
                 p_load += pl
-                _drift_element(c, t, v, w, dt, e)
+                _drift_element(c, t, v, w, step, e)
         # the middle of the step: time advanced, the forces at the new positions, the
         # cut rule, the blades' peak forces
         old = _table_powers(table)
-        acc[A_TIME] += dt
+        if last:
+            acc[A_TIME] = until   # (exactly: t + (until - t) may round off it)
+        else:
+            acc[A_TIME] += step
         _zero_class(G, -1)
         spring_forces(c, t, length, intact, k_n, k_s, k_b, base_point, base_tangent, mass,
                       gravity, G, U_joint, acc)
         load_forces(load_elem, load_force, length, t, G)
-        acc[A_U_CONTACT] = contact_forces(rotor, contact, acc[A_TIME], c, t, v, w, length,
-                                          intact, G, table, onset)
+        if law.ndim == 2:
+            acc[A_U_CONTACT] = passive_contact_forces(rotor, contact, acc[A_TIME], c, t, v,
+                                                      w, length, intact, G, table, onset,
+                                                      dt, step)
+        else:
+            acc[A_U_CONTACT] = contact_forces(rotor, contact, acc[A_TIME], c, t, v, w,
+                                              length, intact, G, table, onset)
         cut_now = apply_cuts(contact, table, intact, U_joint, acc, cuts) > 0
         new = _table_powers(table)
         for b in range(table.shape[0]):
@@ -322,14 +376,18 @@ def _advance(m, s, dt, nsteps, rec, joints):
         acc[A_KINETIC] = ke
         acc[A_STEPS] += 1.0
         if not math.isfinite(ke):
-            return i + 1
+            return i + 1, 1
         if every > 0 and int(acc[A_STEPS]) % every == 0:
             append_record(rtime, rtable, racc, rtip, rcount, length, c, t, table, acc)
-    return nsteps
+        if last:
+            return i + 1, 0
+    return nsteps, 0
 
 
-def advance(m, s, dt, nsteps, rec):
-    """Take nsteps steps of the model's own joint model (compiles only that one)."""
-    return _advance(m, s, float(dt), int(nsteps), rec,
-                    RIGID_JOINTS if m.rigid_joints else SPRING_JOINTS)
+def advance(m, s, dt, nsteps, rec, until=math.inf, stop_at=math.inf):
+    """Take up to nsteps steps of the model's own joint model and contact law (compiles
+    only those), none past ``until`` and none once the time has reached ``stop_at``:
+    (steps taken, status) as :func:`_advance`."""
+    return _advance(m, s, float(dt), int(nsteps), rec, *markers(m), float(until),
+                    float(stop_at))
 

@@ -27,7 +27,10 @@ C_VSLIDE = 5        # sliding-sign smoothing speed, m/s
 C_CUT_FORCE = 6     # cutting force, N
 C_CUT_ON = 7        # 1.0 = cutting enabled
 C_REARM = 8         # time after its cut before a blade may cut again, s (0 = at once)
-CONTACT_SIZE = 9
+C_LAW = 9           # contact law: 0 the source's Eq. 2 ('seed'), 1 passive (the default)
+C_RESOLVE = 10      # near the stalk a blade moves at most this fraction of the stalk's
+                    # radius per step (0: no contact step)
+CONTACT_SIZE = 11
 
 # --- per-blade contact table (state.table, float64[blades, CT_SIZE]) -------------
 CT_ELEMENT = 0      # element in contact, -1 = none
@@ -46,7 +49,13 @@ CT_PDRIVE = 12      # the drive's share, torque * |omega|, W
 CT_PSTALK = 13      # power received by the stalk, F . v_stalk(M), W
 CT_PDAMP = 14       # power dissipated by the contact damper, k*dvz^2, W
 CT_PSLIDE = 15      # power dissipated by the along-axis (sliding) force, W
-CT_SIZE = 16
+CT_SIDE = 16        # passive law: the side of the stalk's line the edge came from
+                    # (+1: pushing along the element's normal, +z upright), 0 = none
+CT_SIDE_EDGE = 17   # passive law: the side of the edge's line the stalk came from
+CT_KIND = 18        # passive law: which overlap the depth is: 0 the edge's end past the
+                    # stalk's line, 1 a stalk node across the edge's line, 2 a one-point
+                    # knife's distance to a free end
+CT_SIZE = 19
 
 # --- accumulators (state.acc, float64[ACC_SIZE]) ------------------------------------
 A_TIME = 0          # simulated time, s
@@ -76,4 +85,5 @@ CUT_JOINT = 1       # joint that broke (joint j is below element j; 0 = the clam
 CUT_BLADE = 2       # blade whose contact broke it
 CUT_FORCE = 3       # contact z force at the cut, N
 CUT_Y = 4           # height of the contact point, m
-CUT_SIZE = 5
+CUT_DAMPER = 5      # the damper's part of that force, N
+CUT_SIZE = 6

@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 import numpy as np
 
+from . import defaults
 from . import layout as L
 from .geometry import element_ends as _element_ends, node_positions as _node_positions
 from .integrator import N_CLASSES, compute_forces, kinetic_energy, start_constraints
@@ -122,6 +123,10 @@ def build_model(scene: Scene, lengths: np.ndarray | None = None,
     contact[L.C_CUT_FORCE] = cu.force
     contact[L.C_CUT_ON] = 1.0 if cu.enabled else 0.0
     contact[L.C_REARM] = cut_rearm_time(rotor[L.R_OMEGA]) if cu.once_per_pass else 0.0
+    contact[L.C_LAW] = 1.0 if co.law == "passive" else 0.0
+    res = sim.contact_resolution
+    contact[L.C_RESOLVE] = (defaults.CONTACT_RESOLUTION if co.law == "passive" else 0.0) \
+        if res == "auto" else res
     loads = scene.point_loads
     return Model.make(length=length, mass=mass, inertia=inertia,
                       radius=np.full(n, st.outer_radius), k_n=k_n, k_s=k_s, k_b=k_b,

@@ -8,7 +8,8 @@ buffer takes no more. :func:`append_record` writes one record, from the kernel's
 and from Python (a run's first and last record) alike.
 
 Frames (full states, :class:`stalkdem.structs.Frames`) are saved by the run loop between
-calls of the kernel, which it ends on frame steps (:func:`save_frame`).
+calls of the kernel, which stops at the first step that reaches each frame time
+(:func:`save_frame`).
 """
 from typing import NamedTuple
 
@@ -39,6 +40,16 @@ class Records(NamedTuple):
     def none(cls, state: State) -> "Records":
         """No recording (the same types, so the same compiled kernel)."""
         return cls.allocate(state, 0, 0)
+
+    def grown(self) -> "Records":
+        """The same records in buffers twice as long (when the run needs more steps
+        than planned: its contact steps)."""
+        def more(a):
+            b = np.zeros((2 * a.shape[0] + 8,) + a.shape[1:], dtype=a.dtype)
+            b[:a.shape[0]] = a
+            return b
+        return Records(self.every, self.count, more(self.time), more(self.table),
+                       more(self.acc), more(self.tip))
 
     def record(self, model, state) -> None:
         """Append the state's record (from Python)."""

@@ -57,10 +57,10 @@ class InstabilityError(RuntimeError):
 class Plan(NamedTuple):
     """How a run is taken: its step, step count and record and frame intervals."""
     dt: float             # s
-    steps: int            # steps to take (the last one shortened to end at the duration)
+    steps: int            # steps of dt to the duration (more where contact steps are taken)
     record_every: int     # steps between records of the time series
-    records: int          # room for records
-    frame_every: int      # steps between saved full states
+    records: int          # room for records (grown if the run takes more steps)
+    frame_interval: float  # s between saved full states
     frames: int           # room for frames
     notes: tuple          # what the plan changed from the scene's settings, and why
 
@@ -98,18 +98,19 @@ def plan_run(scene: Scene, model: Model, state: State) -> Plan:
                      f"{defaults.MAX_RECORDS} records; raise "
                      "simulation.record_interval to choose the interval yourself")
         every = wide
-    frame_every = max(1, int(round(sim.frame_interval / dt)))
+    fi = max(sim.frame_interval, dt)
+    span = max(sim.duration - state.time, 0.0)
     frame_bytes = sum(a.nbytes for a in state)
     max_frames = max(2, defaults.MAX_FRAME_BYTES // max(frame_bytes, 1) - 3)
-    if nsteps // frame_every > max_frames:
-        wide = -(-nsteps // max_frames)
-        notes.append(f"full states are saved every {wide * dt:.3g} s, not every "
-                     f"{frame_every * dt:.3g} s, to stay within "
-                     f"{defaults.MAX_FRAME_BYTES / 2**20:.0f} MiB of frames; raise "
-                     "simulation.frame_interval to choose the interval yourself")
-        frame_every = wide
+    if span / fi > max_frames:
+        wide = span / max_frames
+        notes.append(f"full states are saved every {wide:.3g} s, not every {fi:.3g} s, "
+                     f"to stay within {defaults.MAX_FRAME_BYTES / 2**20:.0f} MiB of "
+                     "frames; raise simulation.frame_interval to choose the interval "
+                     "yourself")
+        fi = wide
     return Plan(dt=dt, steps=nsteps, record_every=every, records=nsteps // every + 3,
-                frame_every=frame_every, frames=nsteps // frame_every + 3,
+                frame_interval=fi, frames=int(span / fi) + 3,
                 notes=tuple(notes))
 
 
@@ -170,22 +171,27 @@ class _CompileNotice:
         return False
 
 
-def step(model: Model, state: State, dt: float, n: int = 1) -> State:
-    """Advance ``state`` in place by n steps of dt (s) and return it: the kernel of
-    :func:`simulate`, for a loop the caller owns. ``state`` must hold its forces (as
-    :func:`stalkdem.initial_state`, a previous step and a saved frame do). Raises
+def step(model: Model, state: State, dt: float, n: int = 1,
+         until: float = math.inf) -> int:
+    """Advance ``state`` in place by up to n steps of dt (s), the kernel of
+    :func:`simulate`, for a loop the caller owns; returns the steps taken. A step near a
+    blade is the model's contact step (shorter than dt, :func:`stalkdem.contact.
+    contact_step`), as in :func:`simulate`; no step goes past the time ``until`` (the
+    step that reaches it is shortened to end on it: the loop ``while state.time < t:
+    step(model, state, dt, until=t)`` ends exactly at t). ``state`` must hold its forces
+    (as :func:`stalkdem.initial_state`, a previous step and a saved frame do). Raises
     :class:`InstabilityError` when the state becomes non-finite or rigid joints cannot
     be held (the state is then left as the failing step made it)."""
-    taken = advance(model, state, dt, n, Records.none(state))
-    if taken != n:
+    taken, status = advance(model, state, dt, n, Records.none(state), until)
+    if status:
         what = ("the rigid joints could not be held (RATTLE did not converge)"
-                if taken < 0 else "the state became non-finite")
+                if status == 2 else "the state became non-finite")
         raise InstabilityError(_instability_message(model, state, dt, 0.7, what))
-    return state
+    return taken
 
 
 def simulate(scene: Scene, progress: bool | None = None, state: State | None = None,
-             model: Model | None = None) -> Result:
+             model: Model | None = None, land_on_end: bool = True) -> Result:
     """Run a scene and return its :class:`~stalkdem.result.Result`.
 
     ``progress``: None shows a bar for runs longer than a few seconds, False never.
@@ -193,6 +199,10 @@ def simulate(scene: Scene, progress: bool | None = None, state: State | None = N
     ``result.state_at(i)``): the run goes on from the state's time to
     ``scene.simulation.duration``, exactly as the uninterrupted run. Neither the scene,
     the model nor the state passed in is changed.
+    ``land_on_end``: True, the last step is shortened to end exactly at the duration;
+    False, the run stops after the first whole step that reaches it, so that a run
+    continued from its end (a crop stalk's window, :mod:`stalkdem.crop`) takes the
+    steps of one uninterrupted run.
     """
     from . import __version__
     scene.validated()
@@ -202,7 +212,7 @@ def simulate(scene: Scene, progress: bool | None = None, state: State | None = N
         state = initial_state(scene, model) if state is None else state.copy()
         plan = plan_run(scene, model, state)
         check_feasible(scene, model, plan.dt, plan.steps, plan.records, plan.frames)
-        dt, nsteps, fe = plan.dt, plan.steps, plan.frame_every
+        dt = plan.dt
         rec = Records.allocate(state, plan.record_every, plan.records)
         frames, nframes = Frames.allocate(state, plan.frames), [0]
         rec.record(model, state)         # record 0 and frame 0: the state at the start
@@ -211,39 +221,43 @@ def simulate(scene: Scene, progress: bool | None = None, state: State | None = N
         tc = _time.perf_counter()
         advance(model, state, dt, 0, rec)  # compiles the kernel, or loads it from cache
         compile_time = _time.perf_counter() - tc
-    # the last step is shortened so that the run ends exactly at the duration
-    dt_last = sim.duration - state.time - (nsteps - 1) * dt if nsteps else dt
-    full = nsteps - 1 if 0.0 < dt_last < dt * (1 - 1e-12) else nsteps
+    end = sim.duration
+    # frames at every frame interval of the run's own time (the first step reaching it)
+    t0, fi = state.time, plan.frame_interval
+    next_frame = t0 + fi
     chunk = max(1, CHUNK_ELEMENT_STEPS // model.elements)
-    done, complete, message = 0, True, ""
+    complete, message = True, ""
     tw = _time.perf_counter()
-    bar = tqdm(total=nsteps, unit="step", delay=PROGRESS_DELAY, leave=False,
-               disable=progress is False)
+    bar = tqdm(total=round((end - t0) * 1e3, 6), unit="ms", delay=PROGRESS_DELAY,
+               leave=False, disable=progress is False, bar_format="{l_bar}{bar}| "
+               "{n:.3g}/{total:.3g} ms simulated [{elapsed}<{remaining}]")
     try:
-        while done < nsteps:
-            if done < full:   # up to the next frame step, at most a chunk
-                to_frame = fe - int(state.acc[L.A_STEPS]) % fe
-                n, h = min(chunk, full - done, to_frame), dt
-            else:   # the shortened last step: from the time reached, to the duration
-                n, h = 1, sim.duration - state.time
-            taken = advance(model, state, h, n, rec)
-            if taken < 0:
-                done += -taken
+        while state.time < end:
+            before = state.time
+            if land_on_end:
+                taken, status = advance(model, state, dt, chunk, rec, end, next_frame)
+            else:
+                taken, status = advance(model, state, dt, chunk, rec, math.inf,
+                                        min(next_frame, end))
+            bar.update(round((state.time - before) * 1e3, 6))
+            if status == 2:
                 complete = False
                 message = _instability_message(
                     model, state, dt, sim.step_safety,
                     "the rigid joints could not be held (RATTLE did not converge)")
                 break
-            done += taken
-            bar.update(taken)
-            if taken < n or not (np.isfinite(state.c).all()
-                                 and np.isfinite(state.v).all()):
+            if status == 1 or not (np.isfinite(state.c).all()
+                                   and np.isfinite(state.v).all()):
                 complete = False
                 message = _instability_message(model, state, dt, sim.step_safety,
                                                "the state became non-finite")
                 break
-            if int(state.acc[L.A_STEPS]) % fe == 0:
+            if rec.count[0] >= rec.time.shape[0]:
+                rec = rec.grown()        # more steps than planned (contact steps)
+            if state.time >= next_frame:
                 save_frame(frames, nframes, state)
+                while next_frame <= state.time:
+                    next_frame += fi
             err, scale = balance_terms(acc0, state.acc)
             if -err > max(sim.energy_tolerance * scale, ENERGY_CHECK_FLOOR):
                 complete = False
@@ -259,6 +273,8 @@ def simulate(scene: Scene, progress: bool | None = None, state: State | None = N
     # the end state is always the last record and the last frame
     ir = int(rec.count[0])
     if rec.acc[ir - 1, L.A_STEPS] != state.acc[L.A_STEPS]:
+        if ir >= rec.time.shape[0]:
+            rec = rec.grown()
         rec.record(model, state)
     if frames.acc[nframes[0] - 1, L.A_STEPS] != state.acc[L.A_STEPS]:
         save_frame(frames, nframes, state)

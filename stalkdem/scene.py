@@ -204,6 +204,12 @@ class Rotor(_Section):
 
 @dataclass(slots=True)
 class Contact(_Section):
+    law: str = _key("passive", "-",
+                    "'passive': the force is the gradient of the penetration potential "
+                    "c f^2/2 of the crossing edge and stalk, from both sides (the "
+                    "default); 'seed': the source's Eq. 2 exactly as written "
+                    "(F_z = c dz + k dv_z at the deepest edge point, one side)",
+                    choices=("passive", "seed"))
     stalk_material_spring: float = _key(source.MATERIAL_SPRING, "N/m",
                                         "stalk material spring (source, assumed)",
                                         lo=0.0, lo_open=True, hi=1e12)
@@ -217,7 +223,9 @@ class Contact(_Section):
                               "epsilon of condition 1, |x_M - x_stalk| <= epsilon",
                               lo=0.0, hi=1.0)
     max_penetration: float = _key(defaults.CONTACT_MAX_PENETRATION, "m",
-                                  "deepest z penetration still taken as contact",
+                                  "deepest z penetration still taken as contact (seed "
+                                  "law; the passive law keeps a contact at any depth, and "
+                                  "starts one no deeper than this)",
                                   lo=0.0, lo_open=True, hi=10.0)
     sliding_velocity_scale: float = _key(defaults.SLIDING_VELOCITY_SCALE, "m/s",
                                          "smoothing of the sliding direction's sign",
@@ -249,6 +257,13 @@ class Simulation(_Section):
                                    "stop the run when the energy exceeds the work put in "
                                    "by more than this fraction of the energy scale",
                                    lo=0.0, lo_open=True, hi=1e6)
+    contact_resolution: Any = _key("auto", "-",
+                                   "while a blade is near the stalk the run steps so that "
+                                   "the blade moves at most this fraction of the stalk's "
+                                   "radius per step (0: no contact step); 'auto' = "
+                                   f"{defaults.CONTACT_RESOLUTION} with the passive "
+                                   "contact law, 0 with the seed law (the source's run)",
+                                   lo=0.0, hi=10.0, kind="auto_or_float")
     step_safety: float = _key(defaults.STEP_SAFETY, "-",
                               "fraction of the stability bound used by dt = 'auto'",
                               lo=1e-3, hi=1.0, lo_why="a smaller fraction makes steps too "

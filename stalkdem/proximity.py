@@ -1,0 +1,89 @@
+"""Whether a blade is near the stalk: where the run takes its contact-resolving step.
+
+A blade is near when it is in contact, or when its cutting edge comes within a given
+distance of the stalk's node chain in the cutting plane (and within the contact's x
+tolerance of it): the distance between two segments, the edge H-T and an element's
+node span P1-P2, in y-z. The distance and the step near the stalk follow from the
+relative speed, the blade's fastest point's plus the stalk's fastest point's
+(:func:`stalkdem.contact.contact_step`). The stalk's bounding box, widened by the distance, is tested
+first, so a blade away from the stalk costs a few comparisons.
+"""
+import math
+
+from numba import njit
+
+from .contact import node_span
+from .geometry import element_end, point_velocity
+from .layout import C_XTOL, CT_ELEMENT, R_BLADES
+from .rotor import blade_edge
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _point_segment(py, pz, ay, az, by, bz):
+    """Distance from point P to segment A-B (y-z)."""
+    dy, dz = by - ay, bz - az
+    ll = dy * dy + dz * dz
+    u = 0.0 if ll == 0.0 else max(0.0, min(1.0, ((py - ay) * dy + (pz - az) * dz) / ll))
+    ey, ez = ay + u * dy - py, az + u * dz - pz
+    return math.sqrt(ey * ey + ez * ez)
+
+
+@njit(cache=True, error_model="numpy")
+def segment_distance(ay, az, by, bz, cy, cz, dy, dz):
+    """Distance between segments A-B and C-D in the y-z plane (0 where they cross)."""
+    d1y, d1z, d2y, d2z = by - ay, bz - az, dy - cy, dz - cz
+    den = d1y * d2z - d1z * d2y
+    if den != 0.0:
+        u = ((cy - ay) * d2z - (cz - az) * d2y) / den
+        v = ((cy - ay) * d1z - (cz - az) * d1y) / den
+        if 0.0 <= u <= 1.0 and 0.0 <= v <= 1.0:
+            return 0.0
+    return min(min(_point_segment(ay, az, cy, cz, dy, dz),
+                   _point_segment(by, bz, cy, cz, dy, dz)),
+               min(_point_segment(cy, cz, ay, az, by, bz),
+                   _point_segment(dy, dz, ay, az, by, bz)))
+
+
+@njit(cache=True, error_model="numpy")
+def stalk_speed(c, t, v, w, length):
+    """The largest speed of an element end (m/s)."""
+    top = 0.0
+    for e in range(c.shape[0]):
+        for side in (-1.0, 1.0):
+            h = 0.5 * side * length[e]
+            ux, uy, uz = point_velocity(v, w, e, h * t[e, 0], h * t[e, 1], h * t[e, 2])
+            top = max(top, ux * ux + uy * uy + uz * uz)
+    return math.sqrt(top)
+
+
+@njit(cache=True, error_model="numpy")
+def blades_near(rotor, contact, time, c, t, length, intact, table, distance):
+    """Whether any blade is in contact or its edge is within ``distance`` of the stalk
+    (and within the x tolerance plus ``distance`` of it)."""
+    nb = int(rotor[R_BLADES])
+    if nb == 0:
+        return False
+    for b in range(nb):
+        if table[b, CT_ELEMENT] >= 0.0:
+            return True
+    n = c.shape[0]
+    ylo = zlo = xlo = math.inf
+    yhi = zhi = xhi = -math.inf
+    for e in range(n):
+        for side in (-1.0, 1.0):
+            px, py, pz = element_end(length, c, t, e, side)
+            xlo, xhi = min(xlo, px), max(xhi, px)
+            ylo, yhi = min(ylo, py), max(yhi, py)
+            zlo, zhi = min(zlo, pz), max(zhi, pz)
+    reach = distance + contact[C_XTOL]
+    for b in range(nb):
+        hx, hy, hz, tx, ty, tz = blade_edge(rotor, b, time)
+        if max(hy, ty) < ylo - distance or min(hy, ty) > yhi + distance \
+                or max(hz, tz) < zlo - distance or min(hz, tz) > zhi + distance \
+                or max(hx, tx) < xlo - reach or min(hx, tx) > xhi + reach:
+            continue
+        for e in range(n):
+            p1x, p1y, p1z, p2x, p2y, p2z = node_span(c, t, length, intact, e)
+            if segment_distance(hy, hz, ty, tz, p1y, p1z, p2y, p2z) <= distance:
+                return True
+    return False
