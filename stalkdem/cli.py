@@ -55,6 +55,8 @@ EXIT_CODES = """exit status:
 #: what a stalkdem run writes into OUT besides the writers' outputs, and what the
 #: standard writers write (for folders of runs that did not list their files)
 RUN_FILES = ("summary.json", "contact_force.png")
+#: what a stalkdem run may also write (``--verify``; a crop's own files)
+OPTIONAL_RUN_FILES = ("verification.json", "segments.csv", "power.png", "chop_length.png")
 STANDARD_OUTPUTS = ("result.h5", "lammps", "liggghts", "yade", "vtk")
 #: the writer that runs first, and the only one for an unstable run (the raw result)
 FIRST_WRITER = "hdf5"
@@ -119,7 +121,7 @@ def writers() -> dict:
 def _run_outputs(folder: Path) -> set:
     """Names a stalkdem run writes into its folder: the run's own files, the standard
     writers' outputs and whatever the folder's summary.json lists."""
-    names = set(RUN_FILES) | set(STANDARD_OUTPUTS)
+    names = set(RUN_FILES) | set(OPTIONAL_RUN_FILES) | set(STANDARD_OUTPUTS)
     try:
         listed = json.loads((folder / "summary.json").read_text()).get("outputs", [])
         names |= {str(n) for n in listed}
@@ -235,6 +237,25 @@ def _write_outputs(result, staging: Path, names, plot) -> str:
     return note
 
 
+#: a run whose energy balance (stalk side or knife side) misses by more than this
+#: fraction says so: the power figures rest on it
+BALANCE_WARNING = 0.01
+
+
+def _warn_balances(result) -> None:
+    """Warn (stderr) when either energy balance of a run misses by more than
+    BALANCE_WARNING."""
+    stalk = result.energy_balance()[1]
+    knife = result.knife_side_balance()[1]
+    for name, value in (("stalk side", stalk), ("knife side", knife)):
+        if abs(value) > BALANCE_WARNING:
+            print(f"stalkdem: warning: the energy balance on the {name} misses by "
+                  f"{abs(value):.2%} (more than {BALANCE_WARNING:.0%}): the power figures "
+                  "are that uncertain; a smaller simulation.dt or contact_resolution "
+                  "(or `stalkdem run --verify`) tells how much they move",
+                  file=sys.stderr)
+
+
 def _cmd_scene(args) -> int:
     sys.stdout.write(to_toml(presets.PRESETS[args.preset]()))
     return 0
@@ -271,7 +292,12 @@ def _cmd_run(args) -> int:
             if not args.quiet:
                 print(result)
                 print(f"  written to {out}")
-            return 0 if all(o.complete for o in result.outcomes) else EXIT_UNSTABLE
+            failed = [o for o in result.outcomes if not o.complete]
+            if failed:
+                _error(f"{len(failed)} of {len(result.outcomes)} stalks went unstable "
+                       f"(what was recorded is written to {out}; summary.json says which)")
+                return EXIT_UNSTABLE
+            return 0
         plot = BackgroundPlot()   # imports matplotlib while the run goes on
         status = 0
         try:
@@ -290,6 +316,11 @@ def _cmd_run(args) -> int:
         except WriteError as exc:
             _error(f"{exc} ({out} is as it was)")
             return EXIT_FAILED
+        _warn_balances(result)
+        if args.verify and status == 0:
+            from .verify import verify
+            (staging / "verification.json").write_text(json.dumps(
+                verify(scene, result, progress=False if args.quiet else None), indent=2))
         try:
             with atomic.signals_held():     # a signal now lands once this is known
                 atomic.swap_in(staging, out)
@@ -452,6 +483,10 @@ def _parser() -> argparse.ArgumentParser:
                     "default); refused together with a scene file")
     pr.add_argument("--no-export", action="store_true",
                     help="write only summary.json and contact_force.png")
+    pr.add_argument("--verify", action="store_true",
+                    help="also run the scene at half the step and write "
+                    "verification.json: each headline figure at dt and dt/2 and its "
+                    "relative change (the discretisation error of the figures)")
     pr.add_argument("-q", "--quiet", action="store_true",
                     help="print nothing but errors (no summary, no progress bar)")
     pr.set_defaults(func=_cmd_run)

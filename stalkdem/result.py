@@ -118,6 +118,18 @@ class Result:
         top = float(np.max(scale))
         return err, float(np.max(np.abs(err)) / top) if top > 0 else 0.0
 
+    def knife_side_balance(self) -> tuple[float, float]:
+        """(leftover J, leftover / knife work) of the knife's side of the balance
+        (REFERENCE.md case 5): the knives' work minus what the contacts demonstrably did
+        with it, the work on the stalk, the contact springs' energy and the contact
+        dampers' and sliding force's dissipation; zero for a passive contact law, to the
+        integrator's order (negative: the contact law made energy)."""
+        a = self.final.acc
+        left = float(a[L.A_W_KNIFE] - a[L.A_W_STALK] - a[L.A_W_PENDING]
+                     - a[L.A_U_CONTACT] - a[L.A_D_CDAMP] - a[L.A_D_CSLIDE])
+        w = float(a[L.A_W_KNIFE])
+        return left, left / w if w != 0.0 else 0.0
+
     # ------------------------------------------------------------------ pieces
     def pieces(self) -> list[Piece]:
         return find_pieces(self.model, self.final)
@@ -146,6 +158,11 @@ class Result:
             "cut_times_s": self.cuts[:, L.CUT_TIME].tolist(),
             "cut_joints": self.cuts[:, L.CUT_JOINT].astype(int).tolist(),
             "cut_heights_m": self.cuts[:, L.CUT_Y].tolist(),
+            # the z contact force at each cut and its damper part: with the source's
+            # constants the damper alone, 0.5 N*s/m x the relative speed, passes the 10 N
+            # cutting force at first contact above 20 m/s (README: the cut-force cliff)
+            "cut_forces_N": self.cuts[:, L.CUT_FORCE].tolist(),
+            "cut_damper_forces_N": self.cuts[:, L.CUT_DAMPER].tolist(),
             "segments": [p.as_dict() for p in segs],
             "stub_length_m": stub[0].length if stub else 0.0,
             "stalk_length_m": float(self.model.length.sum()),
@@ -156,15 +173,14 @@ class Result:
             "knife_work_total_J": float(self.final.acc[L.A_W_KNIFE]),
             "stalk_contact_work_J": float(self.final.acc[L.A_W_STALK]),
             # the work the knives did beyond what the contacts stored and dissipated
-            # (negative: the stalk got more than the knives supplied): the work of the
-            # source's Eq. 1-3 geometry, whose spring is not derived from an energy
-            "contact_geometry_work_J": float(
-                self.final.acc[L.A_W_KNIFE] - self.final.acc[L.A_W_STALK]
-                - self.final.acc[L.A_D_CDAMP] - self.final.acc[L.A_D_CSLIDE]
-                - self.final.acc[L.A_U_CONTACT]),
+            # (negative: the stalk got more than the knives supplied): with the seed
+            # law, the work of the source's Eq. 1-3 geometry, whose spring is not derived
+            # from an energy; with the passive law the integrator's error
+            "contact_geometry_work_J": self.knife_side_balance()[0],
             "energy_per_cut_J": work / ncut if ncut else None,
             "mean_power_W": work / duration if duration > 0 else 0.0,
             "energy_balance_rel_error": self.energy_balance()[1],
+            "knife_side_balance_rel_error": self.knife_side_balance()[1],
             "steps": self.steps,
             "dt_s": self.dt,
             "simulated_time_s": duration,
