@@ -18,6 +18,10 @@ def test_quick_benchmark_writes_table_and_chart(tmp_path):
         assert problem in md
     rows = [line for line in md.splitlines() if line.startswith("| stalkdem | rigid")]
     assert rows and all("skipped" not in r for r in rows[:2])
+    # the contact step's cost against the fixed step, in the same run
+    section = md.split("## The contact step")[1].split("## ")[0]
+    fixed = [r for r in section.splitlines() if "| fixed step (contact step off) |" in r]
+    assert len(fixed) == 2 and all("| 1.00 |" in r for r in fixed)
     png = tmp_path / "speed_vs_error.png"
     assert png.is_file() and png.stat().st_size > 10_000
     # the peers' step rule (0.9 x the bisected stable step) is above dt = auto, which is

@@ -50,8 +50,8 @@ def identical():
 def single(identical):
     """The single-stalk run the crop's stalks should each give, built from the crop's
     geometry by hand: the shaft START_CLEARANCE beyond the blade circle's reach, the
-    blade phase the rotor has at that crop time (rounded as documented), as many whole
-    steps as the stalks took."""
+    blade phase the rotor has at that crop time (rounded as documented), run to the time
+    the stalks' windows ended (on a whole step of theirs)."""
     s, cr = identical
     ro = s.rotor
     ref = Scene()
@@ -62,7 +62,7 @@ def single(identical):
     ref.rotor.phase0 = round((ro.phase0 + rad_to_deg(-rpm_to_rad_per_s(ro.rpm) * t0))
                              % 360.0, crop.PHASE_DECIMALS)
     r0 = cr.results[0]
-    ref.simulation.duration = (r0.steps + crop.STEP_PAD) * r0.dt
+    ref.simulation.duration = float(r0.final.time)
     ref.simulation.record_interval = s.crop.power_interval
     return stalkdem.simulate(ref, progress=False)
 
@@ -359,6 +359,14 @@ def test_stalkdem_run_writes_the_crops_files(tmp_path):
         s["drive_work_J"], rel=1e-12)
     with pytest.raises(Exception, match="stalkdem-crop"):
         stalkdem.load(out / "result.h5")
+    # a crop's folder is a stalkdem run's: the same command replaces it, as a whole
+    (out / "segments.csv").write_text("stale\n")
+    p = subprocess.run([sys.executable, "-m", "stalkdem.cli", "run", str(scene), "-q",
+                        "-o", str(out)], capture_output=True, text=True, timeout=600,
+                       env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert p.returncode == 0, p.stderr[-3000:]
+    with open(out / "segments.csv") as fh:
+        assert list(csv.DictReader(fh)) == rows     # the same run again, not "stale"
 
 
 def test_quick_crop_benchmark_writes_its_table(tmp_path):
