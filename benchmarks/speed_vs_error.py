@@ -235,6 +235,73 @@ def stalkdem_cut(n, joint_model, dt_factor, repeats):
     return out
 
 
+#: the contact step's settings measured against each other (simulation.contact_resolution
+#: and the fraction of dt = 'auto'): the default, the fixed step of the code before the
+#: contact step, and the reference with a quarter of both steps
+CONTACT_STEP_SETTINGS = (("contact step (default)", "auto", 1.0),
+                         ("fixed step (contact step off)", 0.0, 1.0),
+                         ("reference: dt/4, contact step/4", 0.25, 0.25))
+
+
+def contact_step_cost(repeats):
+    """The contact step's cost against the fixed step, on the default scene and with the
+    cut disabled: steps, stepping wall time, drive work and energy per cut against the
+    reference with a quarter of both steps, and the knife-side balance."""
+    from stalkdem import defaults
+    rows = {}
+    for case, cut in (("default scene", True), ("cut disabled", False)):
+        for label, res, frac in CONTACT_STEP_SETTINGS:
+            s = Scene()
+            s.cut.enabled = cut
+            s.simulation.contact_resolution = res if res in ("auto", 0.0) else \
+                res * defaults.CONTACT_RESOLUTION
+            if frac != 1.0:
+                s.simulation.dt = frac * s.simulation.step_safety * \
+                    stalkdem.stability_bound(stalkdem.build_model(s)).dt_max
+            r, wall, _ = timed(s, repeats)
+            sm = r.summary()
+            rows[f"{case}|{label}"] = {
+                "steps": sm["steps"], "wall_per_sim_s": wall / s.simulation.duration,
+                "knife_work_J": sm["knife_work_J"], "cuts": sm["cuts"],
+                "energy_per_cut_J": sm["energy_per_cut_J"],
+                "knife_side": sm["knife_side_balance_rel_error"],
+                "stalk_side": sm["energy_balance_rel_error"]}
+            print(f"contact step: {case}, {label}: {sm['steps']} steps, "
+                  f"wall/sim-s={rows[f'{case}|{label}']['wall_per_sim_s']:.4g}", flush=True)
+    return rows
+
+
+def contact_step_lines(rows):
+    """The report's section on the contact step (rows of :func:`contact_step_cost`)."""
+    lines = ["## The contact step: its cost against the fixed step", "",
+             "`dt = 'auto'` with the contact step (the default: while a blade is near the "
+             "stalk it moves at most `contact_resolution` = 0.02 of the stalk's radius per "
+             "step) against the fixed step of the code before it (`contact_resolution = "
+             "0`), each against a reference run at a quarter of both steps. Cost ratio: "
+             "the stepping wall time over the fixed step's.", "",
+             "| scene | setting | steps | wall / sim s [s] | cost ratio | drive work [J] | "
+             "vs reference | energy per cut [mJ] | vs reference | knife-side balance |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for case in ("default scene", "cut disabled"):
+        ref = rows.get(f"{case}|{CONTACT_STEP_SETTINGS[2][0]}")
+        fixed = rows.get(f"{case}|{CONTACT_STEP_SETTINGS[1][0]}")
+        for label, _, _ in CONTACT_STEP_SETTINGS:
+            r = rows.get(f"{case}|{label}")
+            if r is None:
+                continue
+            epc = r["energy_per_cut_J"]
+            rel = lambda k: (f"{r[k] / ref[k] - 1:+.2%}" if ref and ref.get(k) and r.get(k)  # noqa: E731
+                             else "-")
+            lines.append(
+                f"| {case} | {label} | {r['steps']} | {fmt(r['wall_per_sim_s'])} | "
+                f"{r['wall_per_sim_s'] / fixed['wall_per_sim_s']:.2f} | "
+                f"{r['knife_work_J']:.4f} | {rel('knife_work_J')} | "
+                + (f"{epc * 1e3:.2f} | {rel('energy_per_cut_J')}" if epc else "- | -")
+                + f" | {r['knife_side']:+.2%} |")
+    lines.append("")
+    return lines
+
+
 def cut_errors(row, ref):
     errs = {k: abs(row[k] / ref[k] - 1) for k in ("peak_N", "energy_per_cut_J",
                                                    "mean_segment_m")}
@@ -415,6 +482,7 @@ def main(argv=None):
                 for n, r in rows.items():
                     if "skipped" not in r:
                         r["errors"], r["error"] = cut_errors(r, ref3[model][1])
+    contact_rows = contact_step_cost(repeats)
     seed_run = stalkdem.simulate(cut_scene(0, "spring", 1.0, seed=True), progress=False)
     seed3 = cut_numbers(seed_run)
     peers_rows, versions = ({}, {"peers": "not run"}) if args.no_peers else \
@@ -422,6 +490,7 @@ def main(argv=None):
     raw = {"ours": ours, "peers": peers_rows, "versions": versions, "ref3": ref3,
            "conv3": conv3, "seed3": seed3, "factors": factors, "elements": elements,
            "models": models, "quick": args.quick, "elapsed": time.time() - t_start,
+           "contact_step": contact_rows,
            "written": time.time()}
     save_raw(out / "speed_vs_error_raw.json", raw)
     write_report(out, **report_args(raw))
@@ -462,11 +531,12 @@ def load_raw(path):
 def report_args(raw):
     return {k: raw[k] for k in ("ours", "versions", "ref3", "conv3", "seed3", "factors",
                                  "elements", "models", "quick", "elapsed")} | \
-        {"peers_rows": raw["peers"], "written": raw.get("written")}
+        {"peers_rows": raw["peers"], "written": raw.get("written"),
+         "contact_step": raw.get("contact_step")}
 
 
 def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, elements,
-                 models, quick, elapsed, written=None):
+                 models, quick, elapsed, written=None, contact_step=None):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -621,6 +691,8 @@ def write_report(out, ours, peers_rows, versions, ref3, conv3, seed3, factors, e
                              + " from the finest continuum setting (itself "
                              + f"{fmt(conv3.get('spring'))} from the next finest).")
             lines.append("")
+    if contact_step:
+        lines += contact_step_lines(contact_step)
     lines += ["## Convergence", "",
               "Rigid-element chain with joint springs EI/l (clamp 2EI/l): the static and "
               "frequency errors fall as 1/N^2 (the `order` column: log2 of the error "
