@@ -87,7 +87,7 @@ def _columns(prefix: str, size_name: str) -> list[str]:
 _CT_UNITS = {"ELEMENT": "-", "S": "-", "DEPTH": "m", "FZ": "N", "FSPRING": "N",
              "FDAMPER": "N", "FT": "N", "TORQUE": "N*m", "MX": "m", "MY": "m", "MZ": "m",
              "PKNIFE": "W", "PDRIVE": "W", "PSTALK": "W", "PDAMP": "W", "PSLIDE": "W",
-             "SIDE": "-", "SIDE_EDGE": "-", "KIND": "-"}
+             "SIDE": "-", "SIDE_EDGE": "-", "KIND": "-", "LEVER": "-"}
 _ACC_UNITS = {"TIME": "s", "STEPS": "-", "NCUTS": "-"}  # every other slot: J
 _CUT_UNITS = {"TIME": "s", "JOINT": "-", "BLADE": "-", "FORCE": "N", "Y": "m",
               "DAMPER": "N"}

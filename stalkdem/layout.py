@@ -55,7 +55,9 @@ CT_SIDE_EDGE = 17   # passive law: the side of the edge's line the stalk came fr
 CT_KIND = 18        # passive law: which overlap the depth is: 0 the edge's end past the
                     # stalk's line, 1 a stalk node across the edge's line, 2 a one-point
                     # knife's distance to a free end
-CT_SIZE = 19
+CT_LEVER = 19       # passive law: the contact's inverse effective mass over an element
+                    # end's (4/m): above 1, the step is shortened by it (lever_step)
+CT_SIZE = 20
 
 # --- accumulators (state.acc, float64[ACC_SIZE]) ------------------------------------
 A_TIME = 0          # simulated time, s

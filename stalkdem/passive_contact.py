@@ -34,10 +34,13 @@ knife's power is the blade's motion's share of dU/dt plus the damper's and the s
 force's, so that W_knife = W_stalk + U + D_damper + D_sliding to the integrator's order.
 
 The step: the time-step bound (:mod:`stalkdem.timestep`) takes the contact's spring and
-damper at an element end (inverse effective mass 4/m). An edge end beside the extension
-of a piece's end element, at fraction s outside [0, 1], acts through the lever rule's
-factors 1 - s and s, inverse effective mass (1 + 3 (2s - 1)^2)/m: :func:`lever_step`
-shortens the step by that ratio, so that the explicit damper stays stable. The step is
+damper at an element end (inverse effective mass 4/m). A contact acts on its element's
+nodes through the depth's gradient, whose inverse effective mass can be larger
+(:func:`lever_ratio`): an edge end beside the extension of a piece's end element, at
+fraction s outside [0, 1], through the lever rule's factors 1 - s and s,
+(1 + 3 (2s - 1)^2)/m; a one-point knife near a short element's free end through the
+rotation its distance gradient has. :func:`lever_step` shortens the step by that ratio,
+so that the explicit damper stays stable. The step is
 chosen before its forces are known, so a contact that begins on such a lever (or slides
 further out along it) gets its first kick at a step up to that ratio too long: for that
 kick its damper constant is lowered by the same ratio (k dt / (ratio step)): still a
@@ -62,7 +65,7 @@ from .geometry import add_force_at, element_end, point_velocity
 from .layout import (C_DAMPER, C_MAXPEN, C_SPRING, C_VSLIDE, C_XTOL, C_YFRAC, CT_DEPTH,
                      CT_ELEMENT, CT_FDAMPER, CT_FSPRING, CT_FT, CT_FZ, CT_MX, CT_MY,
                      CT_MZ, CT_PDAMP, CT_PDRIVE, CT_PKNIFE, CT_PSLIDE, CT_PSTALK, CT_S,
-                     CT_KIND, CT_SIDE, CT_SIDE_EDGE, CT_TORQUE, R_BLADES, R_OMEGA,
+                     CT_KIND, CT_LEVER, CT_SIDE, CT_SIDE_EDGE, CT_TORQUE, R_BLADES, R_OMEGA,
                      R_SHAFT_X)
 from .rotor import blade_edge, knife_velocity
 
@@ -322,17 +325,24 @@ def contact_rates(kind, e, s, end, xy, xz, hy, hz, ty, tz, rotor, time, c, t, v,
             mz_, vkx, vky, vkz, v1y, v1z, v2y, v2z)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def lever_ratio(g1y, g1z, g2y, g2z):
+    """The contact's inverse effective mass over that of an element end (4/m), for
+    the depth's gradient (g1, g2) on an element's two nodes, the element a rigid rod
+    (mass m, inertia m l^2/12): (|g1 + g2|^2 + 3 |g2 - g1|^2) / 4; for the lever rule
+    at fraction s, (1 + 3 (2s - 1)^2) / 4."""
+    sy, sz, dy, dz = g1y + g2y, g1z + g2z, g2y - g1y, g2z - g1z
+    return 0.25 * (sy * sy + sz * sz + 3.0 * (dy * dy + dz * dz))
+
+
 @njit(cache=True, error_model="numpy")
 def lever_step(table, dt):
     """The step (<= dt) that each blade's contact of the step before allows (module doc:
     dt over the lever's effective-mass ratio, when it is above 1)."""
     step = dt
     for b in range(table.shape[0]):
-        if table[b, CT_ELEMENT] >= 0.0 and table[b, CT_KIND] == BY_EDGE_END:
-            q = 2.0 * table[b, CT_S] - 1.0
-            ratio = 0.25 * (1.0 + 3.0 * q * q)
-            if ratio > 1.0:
-                step = min(step, dt / ratio)
+        if table[b, CT_ELEMENT] >= 0.0 and table[b, CT_LEVER] > 1.0:
+            step = min(step, dt / table[b, CT_LEVER])
     return step
 
 
@@ -414,11 +424,9 @@ def passive_contact_forces(rotor, contact, time, c, t, v, w, length, intact, G, 
         # spring and damper along -df/dP on the nodes (power of the damper -k fdot^2);
         # the damper no stiffer than the step allows on this lever (module doc)
         kdl = kd
-        if kind == BY_EDGE_END and step > 0.0:
-            q = 2.0 * s - 1.0
-            ratio = 0.25 * (1.0 + 3.0 * q * q)
-            if ratio * step > dt:
-                kdl = kd * dt / (ratio * step)
+        ratio = lever_ratio(g1y, g1z, g2y, g2z)
+        if step > 0.0 and ratio * step > dt:
+            kdl = kd * dt / (ratio * step)
         fn = cs * f + kdl * fdot
         f1y, f1z, f2y, f2z = -fn * g1y, -fn * g1z, -fn * g2y, -fn * g2z
         _push_node(G, t, length, e, -1.0, sh1, f1y, f1z)
@@ -446,6 +454,7 @@ def passive_contact_forces(rotor, contact, time, c, t, v, w, length, intact, G, 
         row[CT_SIDE] = sigma
         row[CT_SIDE_EDGE] = vsig
         row[CT_KIND] = kind
+        row[CT_LEVER] = ratio
         row[CT_FZ] = fz
         row[CT_FSPRING] = -cs * f * (g1z + g2z)
         row[CT_FDAMPER] = -kdl * fdot * (g1z + g2z)

@@ -4,7 +4,8 @@ A :class:`Records` holds preallocated buffers of the time series (time, the cont
 table, the accumulators and the tip node), written every ``every`` steps counted in the
 state's own step count (``acc[A_STEPS]``), so that a run resumed from a frame records on
 the same steps as the uninterrupted run; ``count`` holds the records written, and a full
-buffer takes no more. :func:`append_record` writes one record, from the kernel's loop
+buffer takes no more. A run with more steps than planned (contact steps) grows its
+buffers up to the records' memory bound, then thins them (:meth:`Records.thinned`). :func:`append_record` writes one record, from the kernel's loop
 and from Python (a run's first and last record) alike.
 
 Frames (full states, :class:`stalkdem.structs.Frames`) are saved by the run loop between
@@ -41,15 +42,31 @@ class Records(NamedTuple):
         """No recording (the same types, so the same compiled kernel)."""
         return cls.allocate(state, 0, 0)
 
-    def grown(self) -> "Records":
-        """The same records in buffers twice as long (when the run needs more steps
-        than planned: its contact steps)."""
+    def grown(self, cap: int | None = None) -> "Records":
+        """The same records in buffers twice as long, or ``cap`` long (when the run
+        needs more steps than planned: its contact steps)."""
         def more(a):
-            b = np.zeros((2 * a.shape[0] + 8,) + a.shape[1:], dtype=a.dtype)
+            size = 2 * a.shape[0] + 8
+            size = size if cap is None else max(a.shape[0] + 1, min(size, cap))
+            b = np.zeros((size,) + a.shape[1:], dtype=a.dtype)
             b[:a.shape[0]] = a
             return b
         return Records(self.every, self.count, more(self.time), more(self.table),
                        more(self.acc), more(self.tip))
+
+    def thinned(self) -> "Records":
+        """The same buffers holding every second record (the first, then those on
+        steps that are multiples of twice the interval), recording at twice the
+        interval from now on: a run with more steps than planned stays within its
+        records' memory."""
+        k = int(self.count[0])
+        every = 2 * self.every
+        keep = np.flatnonzero(self.acc[:k, A_STEPS].astype(np.int64) % every == 0)
+        keep = np.union1d([0], keep)
+        for a in (self.time, self.table, self.acc, self.tip):
+            a[:keep.size] = a[keep]
+        self.count[0] = keep.size
+        return self._replace(every=every)
 
     def record(self, model, state) -> None:
         """Append the state's record (from Python)."""

@@ -41,6 +41,10 @@ CHUNK_ELEMENT_STEPS = 1_000_000
 #: energy rise (J) below which the energy check never stops a run: far below any real
 #: instability, far above the round-off of a stalk at rest (about 1e-26 J)
 ENERGY_CHECK_FLOOR = 1e-15
+#: ... and, relative to the absolute energies in the balance (the gravitational
+#: potential is about 1e-2 J at any height, and enters as a difference), the round-off
+#: the check never stops a run for
+ENERGY_CHECK_ROUNDOFF = 1e-10
 #: seconds a first kernel call may take before the run says that it is compiling
 COMPILE_NOTICE_DELAY = 1.0
 
@@ -222,6 +226,7 @@ def simulate(scene: Scene, progress: bool | None = None, state: State | None = N
         advance(model, state, dt, 0, rec)  # compiles the kernel, or loads it from cache
         compile_time = _time.perf_counter() - tc
     end = sim.duration
+    record_cap = max(plan.records, defaults.MAX_RECORDS)
     # frames at every frame interval of the run's own time (the first step reaching it)
     t0, fi = state.time, plan.frame_interval
     next_frame = t0 + fi
@@ -253,13 +258,17 @@ def simulate(scene: Scene, progress: bool | None = None, state: State | None = N
                                                "the state became non-finite")
                 break
             if rec.count[0] >= rec.time.shape[0]:
-                rec = rec.grown()        # more steps than planned (contact steps)
+                # more steps than planned (contact steps): more room, up to the bound
+                rec = rec.grown(record_cap) if rec.time.shape[0] < record_cap \
+                    else rec.thinned()
             if state.time >= next_frame:
                 save_frame(frames, nframes, state)
                 while next_frame <= state.time:
                     next_frame += fi
             err, scale = balance_terms(acc0, state.acc)
-            if -err > max(sim.energy_tolerance * scale, ENERGY_CHECK_FLOOR):
+            floor = max(ENERGY_CHECK_FLOOR, ENERGY_CHECK_ROUNDOFF * (
+                abs(acc0[L.A_U_GRAVITY]) + abs(state.acc[L.A_U_GRAVITY]) + scale))
+            if -err > max(sim.energy_tolerance * scale, floor):
                 complete = False
                 message = _instability_message(
                     model, state, dt, sim.step_safety,
@@ -286,7 +295,11 @@ def simulate(scene: Scene, progress: bool | None = None, state: State | None = N
                     cuts=state.cuts[:ncut].copy(), peak_force=state.peak.copy(),
                     frames=frames.head(jf), wall_time=wall,
                     compile_time=compile_time, complete=complete, message=message,
-                    version=__version__, notes=list(plan.notes))
+                    version=__version__, notes=list(plan.notes) + ([
+                            f"the run took more steps than planned (its contact steps): "
+                            f"its records were thinned to every {rec.every} steps, to "
+                            f"stay within {record_cap} records"]
+                            if rec.every != plan.record_every else []))
     if not complete:
         raise InstabilityError(message, result)
     return result

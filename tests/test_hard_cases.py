@@ -23,7 +23,7 @@ import pytest
 
 import stalkdem
 from stalkdem import InstabilityError, Scene
-from stalkdem import layout as L
+from stalkdem import defaults, layout as L
 from stalkdem.model import element_ends
 from stalkdem.timestep import choose_dt, stability_bound
 from conftest import bending_scene, knife_scene
@@ -202,18 +202,10 @@ def test_stiff_axial_rigid_joint_model():
     scene at the bending/contact step (>= 3x the stiff springs' step), the joints
     closed (gap < 1e-7 m; the stiff springs open ~1e-6 m), the balance closed to 1e-2
     (measured 4.7e-3 at dt 1.8e-5 s, falling as dt^2: 6.0e-5 at dt / 8), the same cuts
-    as the stiff springs (joints 10 and 8 in 8 ms). Skipped while 'rigid' is
-    not available (NotImplementedError, or a run that raises)."""
+    as the stiff springs (joints 10 and 8 in 8 ms)."""
     scene = stiff_scene(0.008)
     scene.stalk.joint_model = "rigid"
-    try:
-        model = stalkdem.build_model(scene)
-    except NotImplementedError as exc:
-        pytest.skip(f"joint_model='rigid' not implemented: {exc}")
-    try:
-        r = run(scene, model)
-    except Exception as exc:  # noqa: BLE001 - the brief: skip while the run raises
-        pytest.skip(f"joint_model='rigid' run raises {exc!r}")
+    r = run(scene, stalkdem.build_model(scene))
     spring = run(stiff_scene(0.008))
     assert r.dt >= 3.0 * spring.dt                         # 'rigid' is honoured
     assert_finite(r)
@@ -230,6 +222,7 @@ def test_stiff_axial_rigid_joint_model():
     fine = stiff_scene(0.008)
     fine.stalk.joint_model = "rigid"
     fine.simulation.step_safety = 0.7 / 8
+    fine.simulation.contact_resolution = defaults.CONTACT_RESOLUTION / 8
     rf = run(fine)
     assert rel_balance(rf) < 2e-4
     assert rel_balance(rf) < rel_balance(r) / 20          # second order: 64x in theory
@@ -372,16 +365,15 @@ def test_knife_at_a_node_runs_to_the_end_and_the_balance_closes():
     assert rel_balance(r) < 1e-2
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG (per-contact cut rule, cut.once_per_pass = false): a 30 m/s knife exactly at a "
-    "node cuts joint 7, then the piece it pushes at joint 8, and the run stops with "
-    "InstabilityError 'the energy rose 1.2e-4 J above the work put in (7.02 % of the "
-    "energy scale)' (balance 0.13); the same source-geometry work as the knife-side "
-    "balance below."), raises=(InstabilityError, AssertionError))
 def test_knife_at_a_node_cutting_at_every_contact_runs_to_the_end():
+    """Per-contact cut rule (cut.once_per_pass = false): a 30 m/s knife exactly at a
+    node cuts joint 7, then the piece it pushes at joint 8 (was a strict xfail: the
+    seed law stopped the run, energy rising 7 % of the scale). Bound: balance < 5e-2
+    (measured 1.1e-2)."""
     scene = exact_node_knife(30.0)
     scene.cut.once_per_pass = False
     r = run(scene)
+    assert r.complete and r.cuts[:, L.CUT_JOINT].tolist() == [7, 8]
     assert rel_balance(r) < 5e-2
 
 
@@ -466,8 +458,10 @@ def test_two_blades_cut_at_the_same_step():
     assert len(r.cuts) == 2
     assert r.cuts[0, L.CUT_TIME] == r.cuts[1, L.CUT_TIME] == r.time[1]
     # at first contact the force is the damper's k v0 = 15 N plus the spring's c v0 dt
+    # (dt the first step: the contact step)
+    first = r.time[1] - r.time[0]
     np.testing.assert_allclose(r.cuts[:, L.CUT_FORCE],
-                               0.5 * 30.0 + 500.0 * 30.0 * r.dt, rtol=1e-6)
+                               0.5 * 30.0 + 500.0 * 30.0 * first, rtol=1e-6)
     assert sorted(r.cuts[:, L.CUT_JOINT].astype(int)) == [2, 12]
     assert_cuts_as_force_says(r, per_step_records=True)
     assert assert_segments(r) == 2
@@ -783,24 +777,17 @@ def contact_geometry_work(r):
         e["knife_work_total"]
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: the knife-side energy balance of REFERENCE.md case 5 (knife work = kinetic + "
-    "elastic + dissipated + released) does not close in the default scene: the stalk "
-    "receives 6.6 % more work than the knife supplies (geometry work -0.034 J of 0.52 J; "
-    "-4.3 % at dt/2, -3.2 % at dt/4: it falls only slowly with dt), with 16 blades "
-    "-69 %. Cause: contact.py contact_forces applies F_z = c dz + k dvz at the deepest "
-    "edge point M, which slides along the edge (and onto element ends) from step to "
-    "step; d(dz)/dt then differs from the material relative velocity dvz, so the spring "
-    "force is not the gradient of (c/2) dz^2 and does work nobody supplies; result.py "
-    "books that as 'the work of the Eq. 1-3 geometry' inside the contacts' absorbed "
-    "energy, so summary()['energy_per_cut_J'] (from the drive) understates the energy the "
-    "stalk gets. Not the deep-start bug alone (fixing that leaves -6.5 %). Fix: derive "
-    "the contact force from the penetration potential at the geometric contact point "
-    "(add the tangential component c dz d(dz)/dM along the edge), or report the geometry "
-    "work and W_stalk in the summary."), raises=AssertionError)
 def test_the_knife_side_energy_balance_closes_in_the_default_scene(default_result):
+    """REFERENCE.md case 5 on the knife's side (was a strict xfail: the seed law's
+    Eq. 2 made -6.5 % here, -69 % with 16 blades). With the passive law the leftover is
+    the integrator's: within 1 % of the knife work (measured -0.17 %; 16 blades
+    -0.19 %), and it shrinks with the step."""
     geometry, w_knife = contact_geometry_work(default_result)
-    assert geometry >= -1e-2 * w_knife, f"geometry work {geometry:.3g} J of {w_knife:.3g} J"
+    assert abs(geometry) < 1e-2 * w_knife, f"leftover {geometry:.3g} J of {w_knife:.3g} J"
+    sixteen = Scene()
+    sixteen.rotor.blades = 16
+    geometry, w_knife = contact_geometry_work(run(sixteen))
+    assert abs(geometry) < 1e-2 * w_knife, f"16 blades: {geometry:.3g} J of {w_knife:.3g} J"
 
 
 def test_a_run_ends_at_its_duration():

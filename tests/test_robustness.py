@@ -184,7 +184,10 @@ def check_outcome(code, stdout, stderr, out: Path, before: dict, key, name):
     if code == 0:
         assert summary["complete"] is True, name
         _finite_figures(summary)
-        assert stderr == "", (name, stderr)
+        # nothing on stderr but, for the range's extremes, the balance warnings
+        # (a coarse contact step on a 0.1 m stalk, 64 blades, the seed law)
+        assert all(line.startswith("stalkdem: warning: the energy balance on the ")
+                   for line in stderr.splitlines()), (name, stderr)
     else:
         assert summary["complete"] is False and summary["message"], name
         message = stderr.strip()

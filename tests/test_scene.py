@@ -210,7 +210,10 @@ def test_long_runs_keep_their_records_and_frames_bounded():
         defaults.MAX_RECORDS = old
     assert plan.records <= 53 and plan.record_every > 1
     assert any("simulation.record_interval" in n for n in plan.notes)
-    assert r.notes == list(plan.notes) and r.time.size <= plan.records
+    # the contact steps make more steps than planned: the records are thinned further
+    assert r.notes[:len(plan.notes)] == list(plan.notes)
+    assert r.time.size <= max(plan.records, 50) + 1
+    assert len(r.notes) == len(plan.notes) + 1 and "thinned" in r.notes[-1]
     thin = _short()
     full = stalkdem.simulate(thin, progress=False)
     assert r.final.c.tobytes() == full.final.c.tobytes()

@@ -7,6 +7,7 @@ in exactly the uninterrupted run's state; the chunking of the run loop does not 
 a loop the user owns over ``stalkdem.step`` gives the state ``simulate`` gives.
 """
 import functools
+import itertools
 
 import numpy as np
 import pytest
@@ -99,19 +100,22 @@ def test_chunks_of_the_run_loop_do_not_change_the_run(monkeypatch):
 
 @pytest.mark.parametrize("joint_model", ["spring", "rigid"])
 def test_a_user_owned_loop_over_step_is_simulate(joint_model):
-    """The README's loop: initial state, then stalkdem.step in pieces; the same state
-    as simulate after the same steps (a duration of whole steps)."""
+    """The README's loop: initial state, then stalkdem.step in pieces up to a time; the
+    same state as simulate to that time, bit for bit (contact steps and the last,
+    shortened step included)."""
     scene = stalkdem.Scene()
     scene.stalk.joint_model = joint_model
     model = stalkdem.build_model(scene)
     dt = 0.7 * stalkdem.stability_bound(model).dt_max
     scene.simulation.dt = dt
-    scene.simulation.duration = 800 * dt          # into the first cuts
+    end = scene.simulation.duration = 800 * dt          # into the first cuts
     state = stalkdem.initial_state(scene, model)
-    for n in (1, 99, 300, 400):
-        stalkdem.step(model, state, dt, n)
+    pieces = itertools.cycle((1, 99, 300, 400))
+    while state.time < end:
+        stalkdem.step(model, state, dt, next(pieces), until=end)
     r = stalkdem.simulate(scene, progress=False, model=model)
-    assert r.steps == 800 and state.acc[L.A_STEPS] == 800
+    assert state.time == end
+    assert r.steps == state.acc[L.A_STEPS] > 800     # contact steps are shorter than dt
     assert r.summary()["cuts"] >= 1
     for name in state._fields:
         assert np.array_equal(getattr(state, name), getattr(r.final, name)), name
