@@ -364,6 +364,12 @@ def _read(node, name: str) -> np.ndarray:
         want = ds.attrs.get(DIGEST_ATTR)
         got = _digest(np.asarray(a), ds.attrs) if isinstance(want, str) else None
     except KeyError as exc:
+        group = _unreadable_group(node, name)
+        if group is not None:
+            # the group's index of its members is damaged: every member is unreachable,
+            # so name the group, not whichever member happened to be opened first
+            raise ExportError(f"{fname}: group {group} is damaged (the index of its "
+                              f"members cannot be read: {exc})") from None
         raise ExportError(f"{fname}: dataset {where} is missing or damaged ({exc})") \
             from None
     except _H5_ERRORS as exc:
@@ -376,6 +382,22 @@ def _read(node, name: str) -> np.ndarray:
         raise ExportError(f"{fname}: dataset {where} is damaged (its checksum does not "
                           "match)")
     return a
+
+
+def _unreadable_group(node, name: str):
+    """The name of the first group on the path of ``name`` under ``node`` (``node``
+    itself included) whose list of members cannot be read, else None."""
+    g, where = node, node.name
+    for part in [""] + name.split("/")[:-1]:
+        if part:
+            where = f"{where.rstrip('/')}/{part}"
+        try:
+            if part:
+                g = g[part]
+            list(g.keys())
+        except _H5_ERRORS:
+            return where
+    return None
 
 
 def _group_fields(grp: h5py.Group, names) -> dict:

@@ -224,7 +224,12 @@ def test_damaged_file_is_refused_naming_the_dataset(tmp_path):
             refused += 1
             msg = str(exc)
             assert msg.count(str(copy)) == 1, msg
-            assert "dataset /" in msg or "attribute" in msg or "HDF5" in msg, msg
+            # (a group named: the damage hit the group's index of its members, which
+            # is metadata, not a dataset's stored data, so no range above says so; with
+            # the passive law's run one window covers /frames's index and /frames/v's
+            # first bytes, and every member of /frames is then unreachable)
+            assert ("dataset /" in msg or "group /" in msg or "attribute" in msg
+                    or "HDF5" in msg), msg
             if hit and "dataset /" in msg:
                 assert any(f"dataset {h} " in msg for h in hit), (hit, msg)
             continue
