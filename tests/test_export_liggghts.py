@@ -72,10 +72,20 @@ def _thermo(stdout):
     return rows
 
 
-def _energy(row):
-    """Kinetic energy (translation, rotation) of a manifest body, J."""
+def _energy(row, template=True):
+    """Kinetic energy (translation, rotation) of a manifest body, J: its rotation with
+    the inertia of the body LIGGGHTS has (the template's principal moments in the frame
+    of its quaternion: the sphere model), or with ``template=False`` with the segment's
+    own inertia. The two differ by the sphere model's joint-gap and 2/5 m r^2 terms (see
+    test_handoff_sphere_rule_mass_com_and_orientation): with the passive law's default
+    run 5.7e-9 of the total energy [the template's: 1e-15 measured]."""
     v, w = np.array(row["velocity_m_s"]), np.array(row["angular_velocity_rad_s"])
-    return 0.5 * row["mass_kg"] * v @ v, 0.5 * w @ np.array(row["inertia_kg_m2"]) @ w
+    if template:
+        R = handoff.quat_to_matrix(row["quaternion_wxyz"])
+        inertia = R @ np.diag(row["template_moments_kg_m2"]) @ R.T
+    else:
+        inertia = np.array(row["inertia_kg_m2"])
+    return 0.5 * row["mass_kg"] * v @ v, 0.5 * w @ inertia @ w
 
 
 def _check_entries(folder, m, dt=None):
@@ -146,10 +156,20 @@ def test_handoff_sphere_rule_mass_com_and_orientation():
         assert np.allclose(np.diag(D), b.principal_moments, rtol=0, atol=1e-12 * scale)
         # the sphere model has the segment's inertia across its elements: exactly for
         # one element, to the spheres' own 2/5 m r^2 about the tilted element axes of a
-        # bent segment otherwise [1e-8 relative measured]
+        # bent segment otherwise [1e-8 relative measured], and to the shared joint
+        # spheres: each sits at the mid-point of a joint gap g, so its mass, split
+        # equally between the two element ends, is g/2 off both: m_joint (g/2)^2 per
+        # joint [measured: 0.497 of the bound m_max sum(g^2)/2 used here; the passive
+        # law's default run leaves a 136 um gap in segment 8..9: 1.8e-6 relative]
         Rs = R.T @ b.sphere_inertia @ R
         rtol = 1e-12 if b.first == b.last else 1e-6
-        assert np.allclose(Rs[1:, 1:], D[1:, 1:], rtol=rtol, atol=1e-12 * scale)
+        c, t, ln = r.final.c, r.final.t, r.model.length
+        ends = 0.5 * ln[b.first:b.last + 1, None] * t[b.first:b.last + 1]
+        gaps = np.linalg.norm((c[b.first + 1:b.last + 1] - ends[1:])
+                              - (c[b.first:b.last] + ends[:-1]), axis=1)
+        joint = b.masses.max() * (gaps ** 2).sum() / 2
+        assert np.allclose(Rs[1:, 1:], D[1:, 1:], rtol=rtol,
+                           atol=1e-12 * scale + joint)
         # rigid velocities of the spheres
         v = b.sphere_velocities
         assert np.allclose((b.masses[:, None] * v).sum(0) / b.mass, p.velocity,
@@ -305,6 +325,9 @@ def test_liggghts_at_end_reads_back(at_end_run):
     atoms, k1, e1, tot = th[1]
     assert atoms == m["spheres"]
     assert k1 == pytest.approx(ke, rel=1e-9) and tot == pytest.approx(ke + er, rel=1e-9)
+    # and the template's rotational energy is the segments' to the sphere model's terms
+    er_seg = sum(_energy(b, template=False)[1] for b in m["bodies"])
+    assert er == pytest.approx(er_seg, rel=1e-6)
     # the knives in LIGGGHTS where stalkdem has the blades, at every dump
     t1, dt = m["stalkdem_time_of_step1_s"], m["dt_s"]
     checked = 0
@@ -366,7 +389,15 @@ def test_liggghts_stream_inserts_in_simulated_time(tmp_path):
             assert tot == pytest.approx(e, rel=1e-9)
         if step > 1 and step in steps:          # an entry adds its body's energy
             new = sum(sum(_energy(b)) for b in m["bodies"] if b["entry_step"] == step)
-            assert tot - th[step - 1][3] == pytest.approx(new, rel=1e-6, abs=1e-9 * tot)
+            # and gravity works on the bodies already inside over that step, m g.v dt
+            # (v at mid-step): with the passive law's run up to 4.5e-6 of the entering
+            # energy, where the seed law's test allowed 1e-6 without it [1e-15 with it]
+            dt, g = m["dt_s"], np.array(m["gravity_m_s2"])
+            work = sum(b["mass_kg"] * dt * g @ (np.array(b["velocity_m_s"]) + g * (
+                (step - 1.5) * dt - b["entry_time_s"]))
+                for b in m["bodies"] if b["entry_step"] < step)
+            assert tot - th[step - 1][3] == pytest.approx(new + work, rel=1e-9,
+                                                          abs=1e-12 * tot)
     # every body entered within half a step of its crossing, carried there in free
     # flight (its centre of mass a half step's flight from the plane at most)
     for b, x in zip(m["bodies"], h.bodies):
@@ -456,22 +487,40 @@ def test_liggghts_rotor_goes_on_throwing(tmp_path):
     assert th_r[last][3] > 2 * th_n[last][3]        # the knife put energy in
 
 
+HOUSING_RUN_TIME = 0.004
+
+
 def test_liggghts_housing_is_a_wall(tmp_path):
-    """A housing plate across the first body's path (z = 0.23 m, it flies at about
-    20 m/s in +z) turns it back; without the housing it flies on."""
+    """A housing plate across the first body's path turns it back; without the housing
+    it flies on. The housing advances with the machine (2.7 m/s in +z), so "back" is in
+    the machine's frame: the body's vz - 2.7 m/s. The first body is the one of least z:
+    with the passive law's default run element 2 at z = 0.05 m, flying at 5.1 m/s in +z
+    (2.4 m/s towards the plate), so the plate is put 1 ms of that approach plus the
+    body's reach ahead of it (it was at a fixed z = 0.23 m for the seed law's body at
+    20 m/s, which also bounced back in the ground's frame: at 5.1 m/s with restitution
+    0.5 this one, measured, leaves the plate at +1.5 m/s, still forward)."""
     r = default_run()
-    plate = np.array([[[-0.5, -0.1, 0.23], [0.5, -0.1, 0.23], [0.5, 1.0, 0.23]],
-                      [[-0.5, -0.1, 0.23], [0.5, 1.0, 0.23], [-0.5, 1.0, 0.23]]])
+    hand = handoff.at_end(r)
+    advance = meshes.rotor_at(r, hand.time).advance[2]
+    first_body = min(hand.bodies, key=lambda b: b.com[2])
+    approach = first_body.velocity[2] - advance
+    assert approach > 1.0
+    z = first_body.com[2] + 1e-3 * approach + \
+        np.abs(first_body.centres[:, 2] - first_body.com[2]).max() + \
+        first_body.radii.max()
+    plate = np.array([[[-0.5, -0.1, z], [0.5, -0.1, z], [0.5, 1.0, z]],
+                      [[-0.5, -0.1, z], [0.5, 1.0, z], [-0.5, 1.0, z]]])
     stl = tmp_path / "plate.stl"
     meshes.write_stl(stl, plate)
     vz = {}
     for name, housing in (("with", stl), ("without", None)):
         folder = liggghts.write(r, tmp_path / name, rotor=False, housing=housing)
-        _run(folder, "runTime", 0.004)
+        _run(folder, "runTime", HOUSING_RUN_TIME)
         m = _manifest(folder)
         assert (folder / "housing.stl").exists() == (housing is not None)
         dump = liggghts.read_dump(folder / "dump.stalkdem")
         b = liggghts.read_bodies(dump[max(dump)], m)
         first = min(m["bodies"], key=lambda row: row["com_m"][2])["body"]
-        vz[name] = b[first]["momentum"][2]
-    assert vz["without"] > 0 > vz["with"]
+        assert m["bodies"][first - 1]["com_m"] == first_body.com.tolist()
+        vz[name] = b[first]["momentum"][2] / m["bodies"][first - 1]["mass_kg"] - advance
+    assert vz["without"] > 0.5 * approach and vz["with"] < -0.1 * approach
