@@ -274,6 +274,13 @@ def test_paraview_tubes_and_glyphs_the_stalk_directly(exported, tmp_path):
         res["bounds"][1] - res["bounds"][0] + 2 * rad, rel=0.05)   # a polygonal sphere
 
 
+#: the screenshot's size: twice the script's default, since with the passive law's run
+#: at 0.012 s the segments have flown over a 0.67 m high view, where a node's disc is
+#: only 3 px in radius at 1200 x 800 and its anti-aliased rim leaves 0.34 of its area
+#: in the exact colour [measured; 0.51 at 2400 x 1600, the segments' tubes 0.74-0.87]
+SIZE = ("2400", "1600")
+
+
 def test_open_in_paraview_renders_the_last_frame(tmp_path):
     """The written open_in_paraview.py, run by the real ParaView (xvfb-run -a pvbatch),
     draws every segment as a tube of the stalk's thickness in its colour, the nodes as
@@ -282,8 +289,10 @@ def test_open_in_paraview_renders_the_last_frame(tmp_path):
     r = default_run(0.012)
     folder = vtk.write(r, tmp_path)
     png = tmp_path / "last.png"
-    _pvbatch([str(folder / vtk.SCRIPT), "--screenshot", str(png), "--flat"], cwd=folder)
+    _pvbatch([str(folder / vtk.SCRIPT), "--screenshot", str(png), "--flat", "--size",
+              *SIZE], cwd=folder)
     view = json.loads((tmp_path / "last.png.json").read_text())
+    assert view["image_size"] == [int(x) for x in SIZE]
     assert view["time_s"] == pytest.approx(r.frames.time[-1])
     W, H = view["image_size"]
     img = np.asarray(pv.read(str(png)).point_data.active_scalars)[:, :3].reshape(H, W, 3)
