@@ -59,9 +59,19 @@ def _check_clump(built, b, g, dt):
     # the clump's moments: the sphere model's, the smallest raised to the middle one
     I = np.sort(np.linalg.eigvalsh(b.sphere_inertia))
     assert np.allclose(sorted(built["inertia"]), [I[1], I[1], I[2]], rtol=1e-6)
-    # its angular momentum: stalkdem's I w (every segment here spins across its axis)
+    # its angular momentum: the clump's inertia (the sphere model's, smallest moment
+    # raised) times w, and that is stalkdem's I w (every segment here spins across its
+    # axis) to the sphere model's joint-gap term: each shared joint sphere sits at the
+    # mid-point of a joint gap (see test_handoff_sphere_rule_mass_com_and_orientation);
+    # with the passive law's default run the 136 um gap of segment 8..9 makes that
+    # 1.8e-6 of |L|, where the seed law's run asserted 1e-6 against I w directly
     L = b.inertia @ b.angular_velocity
-    assert np.abs(np.asarray(built["angMom"]) - L).max() <= 1e-6 * np.linalg.norm(L)
+    vals, vecs = np.linalg.eigh(b.sphere_inertia)
+    vals[0] = vals[1]
+    L_clump = vecs @ np.diag(vals) @ vecs.T @ b.angular_velocity
+    assert np.abs(np.asarray(built["angMom"]) - L_clump).max() <= \
+        1e-9 * np.linalg.norm(L)
+    assert np.abs(L_clump - L).max() <= 1e-5 * np.linalg.norm(L)
 
 
 def test_script_layout_and_errors(tmp_path):
