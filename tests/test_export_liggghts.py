@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import stalkdem
+from stalkdem import layout as L
 from stalkdem.rotor import blade_edge
 from exporters import ExportError, handoff, liggghts, meshes
 from exporter_fixtures import default_run, require_program, run_program
@@ -466,21 +467,34 @@ def test_liggghts_inflow_is_statistical(tmp_path):
     assert min(masses) * n <= mass <= max(masses) * n
 
 
+#: after the first cut, the knife pushing the segment it has just released: hand-off
+#: then, and LIGGGHTS runs this long (the segment flies a few cm: no wall is reached)
+ROTOR_HANDOFF_AFTER_CUT = 2e-5
+ROTOR_RUN_TIME = 0.001
+
+
 def test_liggghts_rotor_goes_on_throwing(tmp_path):
-    """A segment still in the knives' path at the end of a short run is hit again by the
-    next knife in LIGGGHTS: its momentum changes far beyond gravity's."""
+    """Handed off while the knife still pushes the segment it has just cut free (the
+    default scene 20 us after its first cut: blade 0 on element 10, the bottom of
+    segment 10-14, at 1.1 m/s), the knife mesh keeps throwing it in LIGGGHTS: after
+    1 ms its momentum and kinetic energy are far above those of the same body run
+    without the rotor (which only falls)."""
     scene = stalkdem.Scene()
-    scene.simulation.duration = 0.004
+    first_cut = float(default_run().cuts[0, L.CUT_TIME])
+    scene.simulation.duration = first_cut + ROTOR_HANDOFF_AFTER_CUT
     r = stalkdem.simulate(scene, progress=False)
+    pushed = int(r.contact[-1, 0, L.CT_ELEMENT])
+    assert pushed >= 0, "the hand-off wants the knife on a segment"
     got = {}
     for rotor in (True, False):
         folder = liggghts.write(r, tmp_path / str(rotor), rotor=rotor)
-        out = _run(folder, "runTime", 0.01)
+        out = _run(folder, "runTime", ROTOR_RUN_TIME)
         m = _manifest(folder)
         dump = liggghts.read_dump(folder / "dump.stalkdem")
-        got[rotor] = (liggghts.read_bodies(dump[max(dump)], m), _thermo(out))
-    (with_r, th_r), (without, th_n) = got[True], got[False]
-    k = 1
+        got[rotor] = (liggghts.read_bodies(dump[max(dump)], m), _thermo(out), m)
+    (with_r, th_r, m), (without, th_n, _) = got[True], got[False]
+    k = next(row["body"] for row in m["bodies"]
+             if row["first_element"] <= pushed <= row["last_element"])
     p_free = without[k]["momentum"]
     assert np.linalg.norm(with_r[k]["momentum"] - p_free) > 0.5 * np.linalg.norm(p_free)
     last = max(th_r)

@@ -12,6 +12,7 @@ import pytest
 from scipy.optimize import brentq
 
 import stalkdem
+from stalkdem import layout as L
 from stalkdem.rotor import blade_edge
 from exporters import ExportError, handoff, meshes, yade
 from exporter_fixtures import default_run, require_program, run_program
@@ -179,10 +180,10 @@ def test_yade_crop_stream_enters_at_crossing_times(tmp_path):
 def test_yade_clumps_stable_for_1e6_steps_and_come_to_rest(tmp_path):
     """The default scene's clumps for 1e6 steps of the written step (0.36 s), walls
     only: the old export (frictional law, no dissipation) spun a clump up to 3e6 rad/s
-    and gained 2800 times its energy; this one never rises and dissipates [measured:
-    the energy falls monotonically to 4 % of its start, the kinetic energy to 3.6 %,
-    the fastest body from 65 to 11 m/s; after 4e6 steps, 1.43 s, to 0.14 % and
-    2.5 m/s]."""
+    and gained 2800 times its energy; this one never rises and dissipates [measured
+    with the seed law's run: the energy falls monotonically to 4 % of its start, the
+    kinetic energy to 3.6 %, the fastest body from 65 to 11 m/s; with the passive law's
+    run (slower bodies, less to lose at each wall hit) the kinetic energy to 5.5 %]."""
     r = default_run()
     folder = yade.write(r, tmp_path, rotor=False)
     out = _yade(folder, 1000000, "out.json", 10000, timeout=300)
@@ -191,7 +192,7 @@ def test_yade_clumps_stable_for_1e6_steps_and_come_to_rest(tmp_path):
     assert E.max() <= (1 + ENERGY_RISE) * E[0]
     assert E[-1] < 0.1 * E[0]
     K = [s["kinetic"] for s in out["series"]]
-    assert K[-1] < 0.05 * K[0]
+    assert K[-1] < 0.1 * K[0]
     v0 = max(np.linalg.norm(b["vel"]) for b in out["built"])
     assert max(np.linalg.norm(a["vel"]) for a in out["after"]) < 0.25 * v0
 
@@ -244,19 +245,38 @@ def test_yade_restitution(tmp_path):
     assert yade.RESTITUTION < e_yade < 0.6
 
 
+#: after the first cut, the knife pushing the segment it has just released: hand-off
+#: then, and YADE runs this long (no wall reached)
+ROTOR_HANDOFF_AFTER_CUT = 2e-5
+ROTOR_RUN_TIME = 0.001
+
+
 def test_yade_rotor_goes_on_throwing_and_housing_is_a_wall(tmp_path):
+    """Handed off while the knife still pushes the segment it has just cut free (the
+    default scene 20 us after its first cut), YADE's knife facets, turning where
+    stalkdem has the blades, keep throwing it: after 1 ms its momentum is far from that
+    of the same body without the rotor. And a housing plate across the first body's
+    path turns it back in the machine's frame (the housing advances at 2.7 m/s with the
+    shaft), while without it the body flies on; the plate is placed from the body's
+    position and speed (it was a fixed z = 0.23 m for the seed law's body at 20 m/s; the
+    passive law's first body flies at 5.1 m/s from z = 0.05 m)."""
     scene = stalkdem.Scene()
-    scene.simulation.duration = 0.004
+    scene.simulation.duration = float(default_run().cuts[0, L.CUT_TIME]) \
+        + ROTOR_HANDOFF_AFTER_CUT
     r = stalkdem.simulate(scene, progress=False)
+    pushed = int(r.contact[-1, 0, L.CT_ELEMENT])
+    assert pushed >= 0, "the hand-off wants the knife on a segment"
     got = {}
     for rotor in (True, False):
         folder = yade.write(r, tmp_path / str(rotor), rotor=rotor)
-        steps = int(0.01 / _dt(folder))
+        steps = int(ROTOR_RUN_TIME / _dt(folder))
         out = _yade(folder, steps, "out.json")
-        a = out["after"][0]
+        m = json.loads((folder / "bodies.json").read_text())
+        k = next(i for i, row in enumerate(m["bodies"])
+                 if row["first"] <= pushed <= row["last"])
+        a = out["after"][k]
         got[rotor] = a["mass"] * np.asarray(a["vel"])
         if rotor:   # the knives where stalkdem has the blades after the run
-            m = json.loads((folder / "bodies.json").read_text())
             t = m["stalkdem_time_of_yade_time0_s"] + out["time"]
             pts = np.array(out["knives_after"]).reshape(-1, 3)
             for blade in range(r.scene.rotor.blades):
@@ -266,15 +286,26 @@ def test_yade_rotor_goes_on_throwing_and_housing_is_a_wall(tmp_path):
     assert np.linalg.norm(got[True] - got[False]) > 0.5 * np.linalg.norm(got[False])
     # a housing plate across the first body's path turns it back
     d = default_run()
-    plate = np.array([[[-0.5, -0.1, 0.23], [0.5, -0.1, 0.23], [0.5, 1.0, 0.23]],
-                      [[-0.5, -0.1, 0.23], [0.5, 1.0, 0.23], [-0.5, 1.0, 0.23]]])
+    hand = handoff.at_end(d)
+    advance = meshes.rotor_at(d, hand.time).advance[2]
+    first_body = min(hand.bodies, key=lambda b: b.com[2])
+    approach = first_body.velocity[2] - advance
+    assert approach > 1.0
+    z = first_body.com[2] + 1e-3 * approach + \
+        np.abs(first_body.centres[:, 2] - first_body.com[2]).max() + first_body.radii.max()
+    plate = np.array([[[-0.5, -0.1, z], [0.5, -0.1, z], [0.5, 1.0, z]],
+                      [[-0.5, -0.1, z], [0.5, 1.0, z], [-0.5, 1.0, z]]])
     stl = tmp_path / "plate.stl"
     meshes.write_stl(stl, plate)
-    folder = yade.write(d, tmp_path / "housing", rotor=False, housing=stl)
-    assert (folder / "housing.stl").exists()
-    out = _yade(folder, int(0.004 / _dt(folder)), "out.json")
-    first = int(np.argmin([b["pos"][2] for b in out["built"]]))
-    assert out["built"][first]["vel"][2] > 10 and out["after"][first]["vel"][2] < 0
+    vz = {}
+    for name, housing in (("with", stl), ("without", None)):
+        folder = yade.write(d, tmp_path / f"housing-{name}", rotor=False, housing=housing)
+        assert (folder / "housing.stl").exists() == (housing is not None)
+        out = _yade(folder, int(0.004 / _dt(folder)), "out.json")
+        first = int(np.argmin([b["pos"][2] for b in out["built"]]))
+        assert out["built"][first]["pos"][2] == pytest.approx(first_body.com[2], abs=1e-9)
+        vz[name] = out["after"][first]["vel"][2] - advance
+    assert vz["without"] > 0.5 * approach and vz["with"] < -0.1 * approach
 
 
 # ------------------------------------------------------------------ flexible chain
