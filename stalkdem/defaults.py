@@ -52,8 +52,14 @@ CONTACT_ONSET_STEPS = 2.0
 #: most this fraction of the stalk's radius per step (the passive law's default; the
 #: seed law keeps the source's one step). Chosen so that the drive work, the energy per
 #: cut and the cut heights at dt = 'auto' are within 1 % of their values at a quarter
-#: of the step (tests/test_contact_step.py).
+#: of the step (tests/test_contact_law.py).
 CONTACT_RESOLUTION = 0.02
+#: The passive law: an edge end beside the extension of a piece's end element holds
+#: its contact only this many element lengths beyond the element's end; farther out
+#: the edge no longer touches the piece (the contact ends, its spring's energy counted
+#: by the knife-side balance). Bounds the contact's lever, and so its step, at 7 times
+#: an element end's.
+CONTACT_END_REACH = 1.0
 #: A blade counts as near the stalk within this many of the run's steps of travel of
 #: its fastest point (so that it never reaches the stalk within one long step).
 CONTACT_NEAR_STEPS = 3.0

@@ -47,7 +47,8 @@ kick its damper constant is lowered by the same ratio (k dt / (ratio step)): sti
 damper (it only dissipates), never stiffer than the step can integrate.
 
 Where the deeper edge end X is beyond the piece's end element (s outside [0, 1]),
-p_A is taken over that element's two nodes only (the two segments' overlap), so that a
+there is no contact farther than ``defaults.CONTACT_END_REACH`` element lengths out,
+and within that p_A is taken over that element's two nodes only (the two segments' overlap), so that a
 contact ends when the edge slides off the piece's end; where this p_A is below the
 piece's, f steps down and the contact spring gives up that energy (the one place the
 law loses energy; the knife-side balance counts it).
@@ -61,6 +62,7 @@ import math
 from numba import njit
 
 from .contact import node_span
+from .defaults import CONTACT_END_REACH
 from .geometry import add_force_at, element_end, point_velocity
 from .layout import (C_DAMPER, C_MAXPEN, C_SPRING, C_VSLIDE, C_XTOL, C_YFRAC, CT_DEPTH,
                      CT_ELEMENT, CT_FDAMPER, CT_FSPRING, CT_FT, CT_FZ, CT_MX, CT_MY,
@@ -187,9 +189,13 @@ def contact_depth(hx, hy, hz, tx, ty, tz, c, t, length, intact, lo, hi, sigma, v
     pb, e, s, xy, xz = overlap_b(hy, hz, ty, tz, c, t, length, intact, lo, hi, sigma)
     pa, ea, side = overlap_a(hy, hz, ty, tz, c, t, length, intact, lo, hi, vsig, e, s)
     if (s < 0.0 or s > 1.0) and not (ty == hy and tz == hz):
-        # X beyond the piece's end: the edge against the end element alone (two
-        # segments overlap by the smaller of the two depths), so that the contact ends
-        # when the edge has slid off the end
+        # X beyond the piece's end: no contact farther than CONTACT_END_REACH element
+        # lengths out (the edge has left the piece) ...
+        if s < -CONTACT_END_REACH or s > 1.0 + CONTACT_END_REACH:
+            return 0.0, BY_EDGE_END, e, s, 0.0, xy, xz
+        # ... and within it the edge against the end element alone (two segments
+        # overlap by the smaller of the two depths), so that the contact ends when the
+        # edge has slid off the end
         ey, ez = ty - hy, tz - hz
         el = math.sqrt(ey * ey + ez * ez)
         pe, ee, se = stalk_across_edge(hy, hz, -ez / el, ey / el, c, t, length, intact,
