@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+from typing import NamedTuple
 
 from . import defaults
 from . import layout as L
@@ -142,12 +143,71 @@ _HINTS = {
 }
 
 
+class NearSteps(NamedTuple):
+    """The contact step's share of a run (:func:`contact_steps`)."""
+    step: float      # the contact step at the blade's own speed, s (dt when none)
+    time: float      # the time the rotor can be near the stalk, at most, s
+    extra: float     # steps the contact step adds to the plan's, at most
+
+
+def contact_steps(scene: Scene, model, dt: float, nsteps: int) -> NearSteps:
+    """How many steps the contact step (:func:`stalkdem.contact.contact_step`) can add
+    to a plan of ``nsteps`` steps of ``dt`` ending at the duration: a blade is near the
+    stalk only while the shaft is within the tip radius, the stalk's length and the
+    nearness distance of the stalk's base in z (the stalk's elements lie within its
+    length of the base), and every step in that time is taken at the contact step (the
+    worst case: no share of it is spent away from the stalk). The contact step is the
+    one at the blade's own speed (the stalk's speed only shortens it further)."""
+    from .contact import contact_step
+    cdt, distance = contact_step(model, float(dt), 0.0)
+    cdt, distance = float(cdt), float(distance)
+    if not (cdt < dt) or nsteps <= 0:
+        return NearSteps(float(dt), 0.0, 0.0)
+    r = model.rotor
+    t1 = float(scene.simulation.duration)
+    t0 = max(0.0, t1 - float(nsteps) * dt)
+    reach = float(r[L.R_RADIUS]) + float(model.length.sum()) + distance \
+        + float(model.radius.max())
+    z0 = float(r[L.R_SHAFT_Z]) - float(model.base_point[2])
+    a = float(r[L.R_ADVANCE])
+    if a == 0.0:
+        near_time = t1 - t0 if abs(z0) <= reach else 0.0
+    else:
+        lo, hi = sorted(((-reach - z0) / a, (reach - z0) / a))
+        near_time = max(0.0, min(t1, hi) - max(t0, lo))
+    if not cdt > 0.0:
+        return NearSteps(cdt, near_time, math.inf if near_time > 0.0 else 0.0)
+    return NearSteps(cdt, near_time, near_time / cdt * (1.0 - cdt / dt))
+
+
+def _refuse_contact_step(scene, model, dt, nsteps, near, work, n, factor):
+    """Refuse a run whose contact step makes it too costly, naming
+    simulation.contact_resolution and the least value that it could run with."""
+    res = float(model.contact[L.C_RESOLVE])
+    room = MAX_ELEMENT_STEPS / (n * factor) - float(nsteps)
+    least = res * near.extra / max(room, 1.0)
+    seconds = (float(nsteps) + near.extra) * (SECONDS_PER_STEP
+                                              + SECONDS_PER_ELEMENT_STEP * n * factor)
+    _refuse(scene, "simulation.contact_resolution", (
+        f"while a blade is near the stalk (up to {near.time:.3g} s of the run) it steps "
+        f"{near.step:.3g} s (contact_resolution {res:.3g} x the stalk's radius per step "
+        f"at the blade's speed), up to {near.extra:.3g} steps more than the "
+        f"{float(nsteps):.3g} of {dt:.3g} s ({work:.3g} element-steps, roughly "
+        f"{_hours(seconds)} here); stalkdem starts runs of at most "
+        f"{MAX_ELEMENT_STEPS:.3g} element-steps (stalkdem.limits.MAX_ELEMENT_STEPS): "
+        f"give simulation.contact_resolution at least {least:.3g} (the default 'auto' is "
+        f"{defaults.CONTACT_RESOLUTION}), or 0 for no contact step, or shorten "
+        "simulation.duration"))
+
+
 def check_feasible(scene: Scene, model, dt: float, nsteps: int, records: int,
                    frames: int) -> None:
     """Refuse (SceneError naming the key that lowers the cost) a run of ``nsteps`` steps
     of ``dt`` that would take more than :data:`MAX_ELEMENT_STEPS` element-steps, or
     whose ``records`` records and ``frames`` frames would need more than
-    :data:`MEMORY_FRACTION` of the machine's memory; also a step that is not a positive
+    :data:`MEMORY_FRACTION` of the machine's memory (the element-steps count the
+    contact step's worst case, :func:`contact_steps`; a run made too costly by it names
+    simulation.contact_resolution); also a step that is not a positive
     finite number or a model whose element masses or inertias are not (both prevented
     by the scene's ranges; checked here so that nothing below divides by zero)."""
     sim = scene.simulation
@@ -162,16 +222,25 @@ def check_feasible(scene: Scene, model, dt: float, nsteps: int, records: int,
                     f"{a.min():.3g}..{a.max():.3g}: not positive finite numbers")
     n = model.elements
     factor = RIGID_COST_FACTOR if model.rigid_joints else 1.0
-    work = float(nsteps) * n * factor
+    near = contact_steps(scene, model, dt, nsteps)
+    work = (float(nsteps) + near.extra) * n * factor
+    if work > MAX_ELEMENT_STEPS and near.extra > float(nsteps) \
+            and float(nsteps) * n * factor <= MAX_ELEMENT_STEPS:
+        _refuse_contact_step(scene, model, dt, nsteps, near, work, n, factor)
     if work > MAX_ELEMENT_STEPS:
         key = _costly_key(scene, model, work)
-        seconds = float(nsteps) * (SECONDS_PER_STEP + SECONDS_PER_ELEMENT_STEP * n * factor)
+        seconds = (float(nsteps) + near.extra) * (SECONDS_PER_STEP
+                                                  + SECONDS_PER_ELEMENT_STEP * n * factor)
+        steps = f"{float(nsteps):.3g} steps of {dt:.3g} s"
+        if near.extra >= 1.0:
+            steps += (f" and up to {near.extra:.3g} more for the contact step of "
+                      f"{near.step:.3g} s near the stalk")
         hint = _HINTS.get(key, f"lower {key} or shorten simulation.duration")
         if sim.dt == "auto" and key not in ("simulation.dt", "simulation.step_safety"):
             from .timestep import stability_bound
             hint += f" (the step is set by the {stability_bound(model).limited_by})"
         _refuse(scene, key, (
-            f"the run would take {float(nsteps):.3g} steps of {dt:.3g} s for {n} "
+            f"the run would take {steps} for {n} "
             f"elements ({work:.3g} element-steps, roughly {_hours(seconds)} here); "
             f"stalkdem starts runs of at most {MAX_ELEMENT_STEPS:.3g} element-steps "
             f"(stalkdem.limits.MAX_ELEMENT_STEPS): {hint}"))
