@@ -342,13 +342,19 @@ def test_figures_of_a_crop_summary_and_of_a_single_stalk():
 
 def test_a_lost_worker_s_case_is_run_again(client, tmp_path):
     """One of the two workers is killed (SIGKILL) while the sweep runs: its nanny starts
-    a new one, the scheduler hands the lost case on, and every case finishes."""
+    a new one, the scheduler hands the lost case on, and every case finishes. The cases
+    are the stalk alone (no rotor: a steady cost of about 2 s each, long enough for the
+    kill to find both workers busy, and no contact to make one case run long)."""
     import threading
     study = write_study(tmp_path, """
 [scene.stalk]
 elements = 60
+[scene.rotor]
+enabled = false
+[scene.simulation]
+duration = 0.3
 [axes]
-"rotor.rpm" = [3100, 3500, 3900, 4300, 4700, 5100]
+"simulation.gravity" = [9.0, 9.2, 9.4, 9.6, 9.8, 10.0]
 """)
     out = tmp_path / "out"
     pids = client.run(os.getpid)
