@@ -311,7 +311,10 @@ def test_a_given_step_is_refused_run_or_reported(scene, frac, allow):
     bound = stability_bound(model).dt_max
     scene.simulation.dt = frac * bound
     scene.simulation.allow_unstable = allow
-    scene.simulation.duration = min(scene.simulation.duration, MAX_STEPS * frac * bound)
+    # at most MAX_STEPS steps, counting the contact step's (the blade near the stalk)
+    from stalkdem.contact import contact_step
+    step = min(frac * bound, float(contact_step(model, frac * bound, 0.0)[0]))
+    scene.simulation.duration = min(scene.simulation.duration, MAX_STEPS * step)
     note(repr(scene))
     if frac * bound > bound and not allow:
         with pytest.raises(SceneError, match=r"simulation\.dt"):
