@@ -242,9 +242,7 @@ def scattered_scene(seed=0) -> Scene:
 def scattered():
     return {"one": crop.run_crop(scattered_scene(0), progress=False, workers=1),
             "two": crop.run_crop(scattered_scene(0), progress=False, workers=2),
-            # seed 3, not 1 or 2: their crops hold a stalk whose run stalls in the
-            # passive law's lever step (23 M steps, 230 s for seed 1's stalk 2)
-            "other": crop.run_crop(scattered_scene(3), progress=False, workers=2)}
+            "other": crop.run_crop(scattered_scene(1), progress=False, workers=2)}
 
 
 def _summary_without_timing(cr):
