@@ -189,6 +189,14 @@ def balance_residual(r):
     size = np.abs(r.acc[:, [L.A_U_GRAVITY, L.A_KINETIC, L.A_U_BONDS, L.A_W_STALK,
                             L.A_W_LOADS, L.A_D_DAMPERS, L.A_E_RELEASED]]).sum(axis=1)
     floor = ENERGY_FLOOR + ROUNDOFF * float(size.max())
+    if r.model.rigid_joints:
+        # rigid joints under gravity: the stalk may sink by the constraint tolerance at
+        # each joint; for a one-element stalk that is 2e-10 of its potential, above
+        # ROUNDOFF (seen once the contact step takes short first steps), so it is
+        # counted as round-off in full (twice, for the joints' signs)
+        from stalkdem.constraints import CONSTRAINT_TOLERANCE
+        floor += 2.0 * CONSTRAINT_TOLERANCE * float(r.model.length.sum()) \
+            * float(r.model.mass.sum()) * float(np.abs(r.model.gravity).max())
     excess = np.maximum(np.abs(err) - allowance - floor, 0.0)
     return float(excess.max() / top) if top > 0 else 0.0
 
