@@ -86,15 +86,17 @@ def _columns(prefix: str, size_name: str) -> list[str]:
 
 _CT_UNITS = {"ELEMENT": "-", "S": "-", "DEPTH": "m", "FZ": "N", "FSPRING": "N",
              "FDAMPER": "N", "FT": "N", "TORQUE": "N*m", "MX": "m", "MY": "m", "MZ": "m",
-             "PKNIFE": "W", "PDRIVE": "W", "PSTALK": "W", "PDAMP": "W", "PSLIDE": "W"}
+             "PKNIFE": "W", "PDRIVE": "W", "PSTALK": "W", "PDAMP": "W", "PSLIDE": "W",
+             "SIDE": "-", "SIDE_EDGE": "-", "KIND": "-", "LEVER": "-"}
 _ACC_UNITS = {"TIME": "s", "STEPS": "-", "NCUTS": "-"}  # every other slot: J
-_CUT_UNITS = {"TIME": "s", "JOINT": "-", "BLADE": "-", "FORCE": "N", "Y": "m"}
+_CUT_UNITS = {"TIME": "s", "JOINT": "-", "BLADE": "-", "FORCE": "N", "Y": "m",
+              "DAMPER": "N"}
 _ROTOR_UNITS = {"BLADES": "-", "OMEGA": "rad/s", "PHASE0": "rad", "HUB": "m",
                 "RADIUS": "m", "SHAFT_X": "m", "SHAFT_Y": "m", "SHAFT_Z": "m",
                 "ADVANCE": "m/s"}
 _CONTACT_UNITS = {"SPRING": "N/m", "DAMPER": "N*s/m", "YFRAC": "-", "XTOL": "m",
                   "MAXPEN": "m", "VSLIDE": "m/s", "CUT_FORCE": "N", "CUT_ON": "-",
-                  "REARM": "s"}
+                  "REARM": "s", "LAW": "- (0 seed, 1 passive)", "RESOLVE": "-"}
 
 
 def _table(prefix, size_name, units, default="?"):
@@ -362,6 +364,12 @@ def _read(node, name: str) -> np.ndarray:
         want = ds.attrs.get(DIGEST_ATTR)
         got = _digest(np.asarray(a), ds.attrs) if isinstance(want, str) else None
     except KeyError as exc:
+        group = _unreadable_group(node, name)
+        if group is not None:
+            # the group's index of its members is damaged: every member is unreachable,
+            # so name the group, not whichever member happened to be opened first
+            raise ExportError(f"{fname}: group {group} is damaged (the index of its "
+                              f"members cannot be read: {exc})") from None
         raise ExportError(f"{fname}: dataset {where} is missing or damaged ({exc})") \
             from None
     except _H5_ERRORS as exc:
@@ -374,6 +382,22 @@ def _read(node, name: str) -> np.ndarray:
         raise ExportError(f"{fname}: dataset {where} is damaged (its checksum does not "
                           "match)")
     return a
+
+
+def _unreadable_group(node, name: str):
+    """The name of the first group on the path of ``name`` under ``node`` (``node``
+    itself included) whose list of members cannot be read, else None."""
+    g, where = node, node.name
+    for part in [""] + name.split("/")[:-1]:
+        if part:
+            where = f"{where.rstrip('/')}/{part}"
+        try:
+            if part:
+                g = g[part]
+            list(g.keys())
+        except _H5_ERRORS:
+            return where
+    return None
 
 
 def _group_fields(grp: h5py.Group, names) -> dict:
