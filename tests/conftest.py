@@ -1,10 +1,26 @@
-"""Shared helpers for the tests: scenes for bending and contact checks, and signal
-measurement."""
+"""Shared helpers for the tests: scenes for bending and contact checks, signal
+measurement, the runs and programs the hand-off tests share, and a fake crop.
+
+Runs are cached per test session (functools.lru_cache or session fixtures), so every
+test module shares them."""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import functools
+import math
+import os
+import shutil
+import subprocess
+import time
+
 import numpy as np
 import pytest
 
 import stalkdem
-from stalkdem import Scene
+from stalkdem import InstabilityError, Scene
+from stalkdem import layout as L
+from stalkdem.model import element_ends
 
 
 def bending_scene(elements=15, duration=0.1, **stalk) -> Scene:
@@ -58,3 +74,271 @@ def zero_crossing_frequency(t, x):
 def default_result():
     """The default scene, run once per test session."""
     return stalkdem.simulate(Scene(), progress=False)
+
+
+# ------------------------------------------------ the hand-off tests: programs, runs
+def require_program(name: str) -> str:
+    """The path of program ``name``; skip the test when it is missing, except with
+    CI=true in the environment, where a missing program fails the test."""
+    path = shutil.which(name)
+    if path is None:
+        msg = f"program '{name}' is not installed (apt-get install {name})"
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(msg + " and CI=true requires it")
+        pytest.skip(msg)
+    return path
+
+
+def run_program(args, cwd, timeout=120, env=None) -> subprocess.CompletedProcess:
+    full_env = dict(os.environ)
+    full_env.update({"OMP_NUM_THREADS": "1"})
+    if env:
+        full_env.update(env)
+    return subprocess.run(args, cwd=cwd, capture_output=True, text=True,
+                          timeout=timeout, env=full_env)
+
+
+@functools.lru_cache(maxsize=None)
+def default_run(duration: float | None = None):
+    """The default scene (optionally shortened), run once per session."""
+    scene = stalkdem.Scene()
+    if duration is not None:
+        scene.simulation.duration = duration
+    return stalkdem.simulate(scene, progress=False)
+
+
+def extras_scene() -> stalkdem.Scene:
+    """A short default-like scene that uses every API-only scene extra."""
+    scene = stalkdem.Scene()
+    scene.simulation.duration = 0.004
+    n = scene.stalk.elements
+    disp = np.zeros((n + 1, 3))
+    disp[1:, 2] = 1e-4 * np.arange(1, n + 1) ** 2 / n ** 2
+    vel = np.zeros((n + 1, 3))
+    vel[1:, 0] = 1e-3 * np.arange(1, n + 1) / n
+    scene.initial_displacement = disp
+    scene.initial_velocity = vel
+    scene.point_loads = [stalkdem.PointLoad(node=n, force=(0.0, 0.0, 1e-3)),
+                         stalkdem.PointLoad(node=3, force=(1e-4, 0.0, 0.0))]
+    scene.broken_joints = [n - 2]
+    return scene
+
+
+def assert_arrays_identical(a, b, name):
+    a, b = np.asarray(a), np.asarray(b)
+    assert a.dtype == b.dtype, f"{name}: dtype {a.dtype} != {b.dtype}"
+    assert a.shape == b.shape, f"{name}: shape {a.shape} != {b.shape}"
+    # bit for bit (NaNs, signed zeros included)
+    assert a.tobytes() == b.tobytes(), f"{name}: values differ"
+
+
+def assert_scenes_equal(a: stalkdem.Scene, b: stalkdem.Scene):
+    from stalkdem.scene import SECTIONS
+    for f in dataclasses.fields(stalkdem.Scene):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if f.name in SECTIONS:
+            assert x == y, f"scene.{f.name}: {x} != {y}"
+        elif x is None or y is None:
+            assert x is None and y is None, f"scene.{f.name}: {x!r} != {y!r}"
+        elif f.name == "point_loads":
+            assert len(x) == len(y)
+            for p, q in zip(x, y):
+                assert p.node == q.node and tuple(p.force) == tuple(q.force)
+        else:
+            assert np.array_equal(np.asarray(x), np.asarray(y)), f"scene.{f.name}"
+
+
+def assert_results_equal(a, b):
+    """Every array of two Results identical bit for bit; scalars and scene equal."""
+    assert_scenes_equal(a.scene, b.scene)
+    for name in ("time", "contact", "acc", "tip", "cuts", "peak_force"):
+        assert_arrays_identical(getattr(a, name), getattr(b, name), name)
+    for x, y, where in ((a.frames, b.frames, "frames"), (a.final, b.final, "final"),
+                        (a.model, b.model, "model")):
+        for name in x._fields:
+            u, v = getattr(x, name), getattr(y, name)
+            if isinstance(u, np.ndarray):
+                assert_arrays_identical(u, v, f"{where}.{name}")
+            else:
+                assert u == v and type(u) is type(v), f"{where}.{name}: {u!r} {v!r}"
+    assert a.notes == b.notes
+    for name in ("dt", "wall_time", "compile_time", "complete", "message", "version"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert x == y, name
+        for kind in (bool, float, str):   # np.float64 counts as float
+            assert isinstance(x, kind) == isinstance(y, kind), name
+
+
+# ------------------------------------------------------------------ a fake crop
+#: stalks of the fake crop: world offsets (m) and crop-time offsets (s); 0.1 m apart in
+#: x so that no two stalks' segments overlap
+CROP_ORIGINS = ((0.0, 0.0, 0.0), (0.1, 0.0, 0.0), (0.2, 0.0, 0.0))
+CROP_TIME_ORIGINS = (0.0, 0.002, 0.004)
+
+
+@functools.lru_cache(maxsize=None)
+def multi_segment_run():
+    """A default-like scene with 30 elements run for 20 ms: five segments of 2 to 10
+    elements (bent bodies, not single rods)."""
+    scene = stalkdem.Scene()
+    scene.stalk.elements = 30
+    scene.simulation.duration = 0.02
+    return stalkdem.simulate(scene, progress=False)
+
+
+class FakeCrop:
+    """The crop result's interface: ``.results``."""
+
+    def __init__(self, results):
+        self.results = results
+
+
+def fake_crop(base=None, origins=CROP_ORIGINS, time_origins=CROP_TIME_ORIGINS):
+    """Copies of ``base`` (default: the multi-segment run) placed in a crop."""
+    base = base if base is not None else multi_segment_run()
+    results = []
+    for o, t in zip(origins, time_origins):
+        r = copy.copy(base)
+        r.origin = np.asarray(o, float)
+        r.time_origin = float(t)
+        results.append(r)
+    return FakeCrop(results)
+
+
+@functools.lru_cache(maxsize=None)
+def no_segment_run():
+    """A run with nothing to hand on: the rotor is off."""
+    scene = stalkdem.Scene()
+    scene.rotor.enabled = False
+    scene.simulation.duration = 1e-4
+    return stalkdem.simulate(scene, progress=False)
+
+
+# ------------------------------------------------------------- the hard cases
+# Common checks of tests/test_hard_*.py:
+#   * no NaN/inf anywhere in the result (records, frames, final state);
+#   * energy balance: ``result.energy_balance()[1]`` (max |error| over the run / energy
+#     scale) below the stated tolerance;
+#   * mass: the pieces carry exactly the stalk's mass (math.fsum, rel 1e-14);
+#   * segment count: one piece per run of elements between broken joints, and every
+#     newly broken joint is a logged cut;
+#   * cuts as the force says: a logged cut has |F_z| above the cutting force on the
+#     element whose lower joint broke; a run whose peak force stays below it cuts nothing.
+#: E = 5 GPa on a 4 mm tube with a 0.5 mm wall: A = pi (2^2 - 1.5^2) mm^2, EA in N
+TUBE_AREA = math.pi * (2e-3 ** 2 - 1.5e-3 ** 2)
+STIFF_EA = 5e9 * TUBE_AREA                       # 27 489 N (the default is 2 000 N)
+
+
+# ----------------------------------------------------------------------- helpers
+def run(scene, model=None):
+    t0 = time.perf_counter()
+    r = stalkdem.simulate(scene, progress=False, model=model)
+    r.test_wall = time.perf_counter() - t0
+    return r
+
+
+def run_or_instability(scene, model=None):
+    """(result, message): message is '' for a complete run, the InstabilityError's
+    message otherwise (its partial result is returned)."""
+    try:
+        return run(scene, model), ""
+    except InstabilityError as exc:
+        return exc.result, str(exc)
+
+
+def assert_finite(r, final=True):
+    for name in ("time", "acc", "contact", "tip", "peak_force"):
+        a = getattr(r, name)
+        assert np.all(np.isfinite(a)), f"non-finite values in result.{name}"
+    for name in ("time", "c", "t", "v", "w"):
+        assert np.all(np.isfinite(getattr(r.frames, name))), f"non-finite frames.{name}"
+    if final:
+        for name in ("c", "t", "v", "w", "G", "U_joint", "table", "acc"):
+            assert np.all(np.isfinite(getattr(r.final, name))), f"non-finite final.{name}"
+
+
+def assert_mass_conserved(r):
+    pieces = r.pieces()
+    total = math.fsum(p.mass for p in pieces)
+    assert total == pytest.approx(math.fsum(r.model.mass), rel=1e-14, abs=0)
+    assert math.fsum(p.length for p in pieces) == pytest.approx(
+        math.fsum(r.model.length), rel=1e-14, abs=0)
+    return pieces
+
+
+def assert_segments(r, initially_broken=()):
+    """Pieces = runs between broken joints; new breaks = logged cuts; returns the
+    number of chopped segments."""
+    intact = r.final.intact
+    pieces = r.pieces()
+    assert len(pieces) == 1 + int((~intact[1:]).sum())
+    segments = r.segments
+    assert len(segments) == len(pieces) - (1 if intact[0] else 0)
+    newly = set(np.flatnonzero(~intact)) - set(initially_broken)
+    assert newly == set(r.cuts[:, L.CUT_JOINT].astype(int))
+    assert len(r.cuts) == int(r.final.acc[L.A_NCUTS]) == len(newly)
+    return len(segments)
+
+
+def assert_cuts_as_force_says(r, per_step_records=False):
+    f_cut = r.scene.cut.force
+    for cut in r.cuts:
+        assert abs(cut[L.CUT_FORCE]) > f_cut, cut
+        if per_step_records:
+            i = int(np.flatnonzero(r.time == cut[L.CUT_TIME])[0])
+            b = int(cut[L.CUT_BLADE])
+            assert r.contact_element[i, b] == int(cut[L.CUT_JOINT])
+            assert r.contact_force[i, b] == cut[L.CUT_FORCE]
+    if r.peak_force.size and r.peak_force.max() <= f_cut:
+        assert len(r.cuts) == 0
+
+
+def assert_contact_sane(r):
+    """One contact element per blade (or none), within the stalk; finite forces."""
+    ce = r.contact_element
+    assert ce.shape == (len(r.time), r.model.blades)
+    assert np.all((ce >= -1) & (ce < r.model.elements))
+    assert np.all(np.isfinite(r.contact_force))
+    # no force without a contact
+    assert np.all(r.contact_force[ce < 0] == 0.0)
+
+
+def rel_balance(r):
+    return r.energy_balance()[1]
+
+
+def stiff_scene(duration=0.008):
+    scene = Scene()
+    scene.stalk.stretch_rigidity = scene.stalk.shear_rigidity = STIFF_EA
+    scene.simulation.duration = duration
+    return scene
+
+
+def exact_node_knife(v0, y_hit=0.125, duration=3e-4):
+    """A one-point knife against 16 elements of 1/64 m (exact in binary): node 8 is at
+    y = 0.125 exactly, and so are the top end of element 7 and the bottom end of element
+    8; the knife point y = shaft_height - radius = 0.25 - 0.125 is exact too."""
+    scene = knife_scene(v0=v0, y_hit=y_hit, length=0.25, elements=16, broken=(),
+                        duration=duration)
+    scene.rotor.radius = scene.rotor.hub_radius = 0.125
+    scene.rotor.shaft_height = y_hit + 0.125
+    return scene
+
+
+def two_point_knives(v0, phase_deg=0.0, y_lo=0.05, y_hi=0.25, duration=5e-4):
+    """Two diametrically opposite one-point blades (hub = tip), no rotation: at phase 0
+    both points sit on the stalk line at z = 0 (heights y_lo and y_hi) and move in +z
+    at v0; at phase > 0 the upper one is ahead."""
+    scene = knife_scene(v0=v0, y_hit=y_lo, elements=15, broken=(), duration=duration)
+    r = scene.rotor
+    r.blades = 2
+    r.radius = r.hub_radius = 0.5 * (y_hi - y_lo)
+    r.shaft_height = 0.5 * (y_hi + y_lo)
+    r.phase0 = phase_deg
+    return scene
+
+
+#: a very short element (0.5 mm) beside 14 long ones, lengths in m
+SHORT = 0.0005
+LONG = (0.3 - SHORT) / 14
+SHORT_LENGTHS = np.array([LONG] * 7 + [SHORT] + [LONG] * 7)

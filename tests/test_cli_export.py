@@ -7,7 +7,7 @@ import pytest
 
 from stalkdem import cli
 from exporters import hdf5
-from exporter_fixtures import default_run
+from conftest import default_run
 
 
 @pytest.fixture(scope="module")

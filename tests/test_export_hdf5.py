@@ -10,7 +10,7 @@ import pytest
 import stalkdem
 from stalkdem import layout as L
 from exporters import ExportError, hdf5
-from exporter_fixtures import (assert_results_equal, default_run, extras_scene)
+from conftest import (assert_results_equal, default_run, extras_scene)
 
 def test_round_trip_default_bit_for_bit(tmp_path):
     r = default_run()

@@ -14,7 +14,7 @@ import pytest
 
 import stalkdem
 from exporters import ExportError, lammps
-from exporter_fixtures import default_run, run_program
+from conftest import default_run, run_program
 
 STEPS = 400
 # Tolerances [measured, default scene]: masses are sums of the written sphere masses,

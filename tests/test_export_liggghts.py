@@ -15,8 +15,8 @@ import stalkdem
 from stalkdem import layout as L
 from stalkdem.rotor import blade_edge
 from exporters import ExportError, handoff, liggghts, meshes
-from exporter_fixtures import default_run, require_program, run_program
-from crop_fixtures import (CROP_ORIGINS, CROP_TIME_ORIGINS, fake_crop, multi_segment_run,
+from conftest import default_run, require_program, run_program
+from conftest import (CROP_ORIGINS, CROP_TIME_ORIGINS, fake_crop, multi_segment_run,
                            no_segment_run)
 
 #: LIGGGHTS's Monte-Carlo tries per template in the tests (the template's mass and

@@ -11,7 +11,7 @@ import pyvista as pv
 
 from stalkdem.rotor import blade_edge
 from exporters import ExportError, vtk
-from exporter_fixtures import default_run, require_program, run_program
+from conftest import default_run, require_program, run_program
 
 
 def _block(reader, t):

@@ -15,8 +15,8 @@ import stalkdem
 from stalkdem import layout as L
 from stalkdem.rotor import blade_edge
 from exporters import ExportError, handoff, meshes, yade
-from exporter_fixtures import default_run, require_program, run_program
-from crop_fixtures import CROP_ORIGINS, CROP_TIME_ORIGINS, fake_crop, no_segment_run
+from conftest import default_run, require_program, run_program
+from conftest import CROP_ORIGINS, CROP_TIME_ORIGINS, fake_crop, no_segment_run
 
 STEPS = 200
 # Tolerances [measured]: clump mass and centre = the segment's (members carry the

@@ -67,7 +67,7 @@ def balance_tolerance(safety):
     at 0.35, 0.14 at 0.7). The explicit scheme's energy error grows as (omega dt)^2, i.e.
     as safety^2: measured worst 6.5e-2 at 0.625 (1.3e-2, 2.3e-3, 7e-4 at 1/2, 1/4, 1/8
     of that step). The constant covers the O(dt) error of cuts (the stale broken-joint
-    force, xfail in test_hard_cases): 1.6e-2 in a run where every contact cuts (cut
+    force, fixed since: tests/test_hard_cut.py): 1.6e-2 in a run where every contact cuts (cut
     force 0), 0.92e-2 and 0.48e-2 at 1/2 and 1/4 of its step, and 0 with that bug fixed."""
     return 2e-2 + 0.25 * safety ** 2
 
@@ -110,7 +110,7 @@ def scenes(draw, step_safety=st.floats(0.1, 0.7), extras=True):
     k.bending_damping = draw(zero_or(1e-9, 1e-4))
     k.stretch_rigidity = draw(log_uniform(1e2, 1e5))
     # G/E = 1/(2 (1 + nu)) ~ 0.33-0.5, up to 1 (the source's equal springs); a much
-    # softer shear exposes the non-conservative joint split (xfail in test_hard_cases)
+    # softer shear exposes the non-conservative joint split (tests/test_hard_joints.py)
     k.shear_rigidity = k.stretch_rigidity * draw(st.one_of(st.just(1.0),
                                                            st.floats(0.3, 1.0)))
     k.reference_element_length = draw(st.floats(5e-3, 5e-2))
