@@ -12,12 +12,14 @@ V0 = 10.0
 FORCE_TOLERANCE = 5e-3
 
 
-@pytest.fixture(scope="module")
-def run():
+@pytest.fixture(scope="module", params=["passive", "seed"])
+def run(request):
     # one free 0.3 m element hit at its centre: a point mass for z-motion (no lever
-    # arm); a step far below the stability bound, so that the contact is resolved
+    # arm); a step far below the stability bound, so that the contact is resolved;
+    # the same closed form for both contact laws (on a flat contact they agree)
     scene = knife_scene(v0=V0, y_hit=0.15, duration=3e-3)
     scene.simulation.dt = 1e-6
+    scene.contact.law = request.param
     return stalkdem.simulate(scene, progress=False)
 
 
