@@ -43,6 +43,23 @@ _IN_USE: set[str] = set()
 _libc_renameat2 = []
 
 
+def replace_file(path, write, tmp=None) -> Path:
+    """The one way the project replaces a file: ``write(tmp)`` to a temporary file
+    beside ``path`` (default ``.NAME.PID.tmpSUFFIX``, which a stalkdem run's folder
+    counts as its own), then one rename onto ``path``; the temporary file is removed
+    if anything fails, and ``path`` is then as it was."""
+    path = Path(path)
+    tmp = Path(tmp) if tmp is not None else \
+        path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
 @contextlib.contextmanager
 def signals_held():
     """Hold SIGINT, SIGTERM and SIGHUP while the block runs: one that arrives is kept

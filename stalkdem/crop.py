@@ -67,6 +67,7 @@ from typing import Any
 import numpy as np
 
 from . import layout as L
+from .atomic import replace_file
 from .scene import Crop, Scene, SceneError, to_dict
 from .limits import check_crop_feasible
 from .units import deg_to_rad, rad_to_deg, rpm_to_rad_per_s
@@ -719,19 +720,6 @@ class CropResult:
 
 
 # ---------------------------------------------------------------- files
-def _atomic(path: Path, write) -> Path:
-    """write(tmp) then rename tmp over path."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
-
-
 def write_segments_csv(cr: CropResult, path) -> Path:
     cols, rows = cr.segment_table()
 
@@ -741,14 +729,14 @@ def write_segments_csv(cr: CropResult, path) -> Path:
             w.writerow(cols)
             for r in rows:
                 w.writerow([int(x) if k < 4 else repr(float(x)) for k, x in enumerate(r)])
-    return _atomic(path, write)
+    return replace_file(path, write)
 
 
 def _figure(path, draw_fn, size):
     from matplotlib.figure import Figure   # no pyplot: no GUI backend, no global state
     fig = Figure(figsize=size)
     draw_fn(fig)
-    return _atomic(Path(path), lambda tmp: fig.savefig(tmp, dpi=FIGURE_DPI))
+    return replace_file(Path(path), lambda tmp: fig.savefig(tmp, dpi=FIGURE_DPI))
 
 
 def power_plot(cr: CropResult, path, summary: dict | None = None) -> Path:
@@ -884,7 +872,7 @@ def write_h5(cr: CropResult, path, summary: dict | None = None) -> Path:
             g = h5.create_group("power")
             put(g, "time", t, "s")
             put(g, "power", p, "W")
-    return _atomic(Path(path), write)
+    return replace_file(Path(path), write)
 
 
 @dataclasses.dataclass
@@ -934,7 +922,8 @@ def write_crop(cr: CropResult, outdir) -> None:
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     s = cr.summary()
-    _atomic(out / "summary.json", lambda tmp: tmp.write_text(json.dumps(s, indent=2)))
+    replace_file(out / "summary.json",
+                 lambda tmp: tmp.write_text(json.dumps(s, indent=2)))
     write_segments_csv(cr, out / "segments.csv")
     power_plot(cr, out / "power.png", s)
     chop_length_plot(cr, out / "chop_length.png", s)

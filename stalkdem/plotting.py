@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import replace_file
+
 #: figure layout of the contact-force plot (fractions of the figure) and its resolution
 FIGURE_MARGINS = dict(left=0.09, right=0.98, top=0.95, bottom=0.07, hspace=0.32)
 FIGURE_DPI = 120
@@ -74,10 +76,7 @@ def contact_force_plot(result, path) -> Path:
     else:
         ax2.text(0.5, 0.5, "no contact in this run", ha="center", va="center",
                  transform=ax2.transAxes)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.png")
-    fig.savefig(tmp, dpi=FIGURE_DPI)
-    os.replace(tmp, path)
-    return path
+    return replace_file(path, lambda tmp: fig.savefig(tmp, dpi=FIGURE_DPI, format="png"))
 
 
 #: Linux prctl option: the signal a process gets when its parent dies

@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from .atomic import replace_file
 from .scene import SECTIONS, Scene, SceneError, _check_value, from_dict, load_scene, \
     to_dict
 
@@ -354,14 +355,9 @@ def _tmp_name(path: Path) -> Path:
 
 
 def _atomic(path: Path, write) -> None:
-    """``write(tmp)`` to a temporary file beside path, then rename it onto path."""
-    tmp = _tmp_name(path)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    """``write(tmp)`` to a temporary file beside path (named so that a killed sweep's
+    leftovers are found), then rename it onto path."""
+    replace_file(path, write, _tmp_name(path))
 
 
 def _remove_stale_tmp(folder: Path) -> None:
