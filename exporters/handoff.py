@@ -276,6 +276,28 @@ def quat_to_matrix(q) -> np.ndarray:
                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
+def quat_mul(p, q) -> np.ndarray:
+    """Hamilton product p q of quaternions (w, x, y, z)."""
+    w1, x1, y1, z1 = p
+    w2, x2, y2, z2 = q
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+                     w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def min_rotation(a, b) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) of the smallest rotation taking unit a to unit b."""
+    c = float(np.dot(a, b))
+    if c < -1.0 + 1e-12:     # opposite: any perpendicular axis
+        perp = np.cross(a, [1.0, 0.0, 0.0])
+        if np.linalg.norm(perp) < 1e-6:
+            perp = np.cross(a, [0.0, 1.0, 0.0])
+        return np.array([0.0, *(perp / np.linalg.norm(perp))])
+    q = np.array([1.0 + c, *np.cross(a, b)])
+    return q / np.linalg.norm(q)
+
+
 def principal_frame(inertia: np.ndarray):
     """(moments ascending, right-handed rotation matrix whose columns are the principal
     axes, unit quaternion of it)."""

@@ -79,7 +79,8 @@ import numpy as np
 
 from ._common import ExportError, atomic_dir, prepare_outdir, wrap_os_errors
 from .crop import segment_numbers, stalks
-from .handoff import _check_finite, make_body, segment_ranges, sphere_inertia
+from .handoff import (_check_finite, make_body, min_rotation, quat_mul, segment_ranges,
+                      sphere_inertia)
 
 FOLDER = "lammps"
 SCRIPT = "in.stalkdem"
@@ -155,27 +156,6 @@ def _slerp(a, b, u):
     if phi < 1e-12:
         return _unit(a + u * (b - a))
     return (math.sin((1.0 - u) * phi) * a + math.sin(u * phi) * b) / math.sin(phi)
-
-
-def _qmul(p, q):
-    w1, x1, y1, z1 = p
-    w2, x2, y2, z2 = q
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-                     w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
-
-
-def _min_rotation(a, b):
-    """Unit quaternion (w, x, y, z) of the smallest rotation taking unit a to unit b."""
-    c = float(np.dot(a, b))
-    if c < -1.0 + 1e-12:
-        perp = np.cross(a, [1.0, 0.0, 0.0])
-        if np.linalg.norm(perp) < 1e-6:
-            perp = np.cross(a, [0.0, 1.0, 0.0])
-        return np.array([0.0, *_unit(perp)])
-    q = np.array([1.0 + c, *np.cross(a, b)])
-    return q / np.linalg.norm(q)
 
 
 def quat_rotate(q, x):
@@ -313,7 +293,7 @@ def chain_body(stalk, c, t, v, w, a, b, segment, time) -> Body:
     quat = np.empty((N, 4))
     quat[0] = (1.0, 0.0, 0.0, 0.0)
     for k in range(1, N):
-        quat[k] = _qmul(_min_rotation(tau[k - 1], tau[k]), quat[k - 1])
+        quat[k] = quat_mul(min_rotation(tau[k - 1], tau[k]), quat[k - 1])
         quat[k] /= np.linalg.norm(quat[k])
     x_rest = x[0] + (np.arange(N) * h)[:, None] * tau[0]
     scale_v = max(float(np.linalg.norm(vel)), 1e-300)

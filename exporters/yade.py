@@ -76,7 +76,8 @@ import numpy as np
 from ._common import ExportError, atomic_dir, prepare_outdir, wrap_os_errors
 from . import handoff as ho
 from . import meshes
-from .handoff import _check_finite, at_end, segment_ranges, sources
+from .handoff import (_check_finite, at_end, min_rotation, quat_mul, segment_ranges,
+                      sources)
 from .liggghts import youngs_modulus
 
 FOLDER = "yade"
@@ -159,29 +160,6 @@ def _rigid_rows(h, E, dt_override=None):
 
 
 # ------------------------------------------------------------------ flexible chains
-def _qmul(p, q):
-    w1, x1, y1, z1 = p
-    w2, x2, y2, z2 = q
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-                     w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
-
-
-def _min_rotation(a, b):
-    """Unit quaternion (w, x, y, z) of the smallest rotation taking unit a to unit b."""
-    c = float(np.dot(a, b))
-    axis = np.cross(a, b)
-    if c < -1.0 + 1e-12:     # opposite: any perpendicular axis
-        perp = np.cross(a, [1.0, 0.0, 0.0])
-        if np.linalg.norm(perp) < 1e-6:
-            perp = np.cross(a, [0.0, 1.0, 0.0])
-        perp /= np.linalg.norm(perp)
-        return np.array([0.0, *perp])
-    q = np.array([1.0 + c, *axis])
-    return q / np.linalg.norm(q)
-
-
 def end_weight(length: float, radius: float) -> float:
     """alpha: the share of an element's mass at each of its end nodes (module doc)."""
     return max(0.0, 1.0 / 6.0 - 0.8 * (radius / length) ** 2)
@@ -276,7 +254,7 @@ def _flexible_rows(obj, h_time):
         N = len(ch["mass"])
         ori = [np.array([1.0, 0.0, 0.0, 0.0])]
         for i in range(N - 1):
-            ori.append(_qmul(_min_rotation(ch["tan"][i], ch["tan"][i + 1]), ori[-1]))
+            ori.append(quat_mul(min_rotation(ch["tan"][i], ch["tan"][i + 1]), ori[-1]))
         pos = ch["pos"] + src.origin
         rest = pos[0] + np.concatenate([[0.0], np.cumsum(blen)])[:, None] * ch["tan"][0]
         for i in range(N):
