@@ -64,6 +64,7 @@ from numba import njit
 from .contact import node_span
 from .defaults import CONTACT_END_REACH
 from .geometry import add_force_at, element_end, point_velocity
+from .proximity import edge_meets_box
 from .layout import (C_DAMPER, C_MAXPEN, C_SPRING, C_VSLIDE, C_XTOL, C_YFRAC, CT_DEPTH,
                      CT_ELEMENT, CT_FDAMPER, CT_FSPRING, CT_FT, CT_FZ, CT_MX, CT_MY,
                      CT_MZ, CT_PDAMP, CT_PDRIVE, CT_PKNIFE, CT_PSLIDE, CT_PSTALK, CT_S,
@@ -400,10 +401,14 @@ def passive_contact_forces(rotor, contact, time, c, t, v, w, length, intact, G, 
             # a new contact: the edge and a piece have just begun to cross; each side
             # is the one its overlap is the shallower on
             best = 0.0
+            point = ty == hy and tz == hz
             k = 0
             while k < n:
                 lo, hi = _piece(intact, k)
                 k = hi + 1
+                if not point and not edge_meets_box(hy, hz, ty, tz, c, t, length, lo,
+                                                    hi, cap):
+                    continue
                 crossing, sg, vs = new_contact(hx, hy, hz, tx, ty, tz, c, t, length,
                                                intact, lo, hi)
                 if not crossing:

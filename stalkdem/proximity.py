@@ -29,6 +29,34 @@ def _point_segment(py, pz, ay, az, by, bz):
 
 
 @njit(cache=True, error_model="numpy")
+def edge_meets_box(hy, hz, ty, tz, c, t, length, lo, hi, margin):
+    """Whether the edge H-T meets, in y-z, the bounding box of the element ends of
+    elements lo..hi widened by ``margin`` (the slab test). Whatever comes within
+    ``margin`` of those elements, or crosses them, meets it: an edge that misses the box
+    is neither near them nor can it start a contact with them."""
+    ylo = zlo = math.inf
+    yhi = zhi = -math.inf
+    for e in range(lo, hi + 1):
+        for side in (-1.0, 1.0):
+            px, py, pz = element_end(length, c, t, e, side)
+            ylo, yhi = min(ylo, py), max(yhi, py)
+            zlo, zhi = min(zlo, pz), max(zhi, pz)
+    u0, u1 = 0.0, 1.0
+    for k in range(2):
+        a, d = (hy, ty - hy) if k == 0 else (hz, tz - hz)
+        blo, bhi = (ylo - margin, yhi + margin) if k == 0 else (zlo - margin, zhi + margin)
+        if d == 0.0:
+            if a < blo or a > bhi:
+                return False
+        else:
+            ua, ub = (blo - a) / d, (bhi - a) / d
+            u0, u1 = max(u0, min(ua, ub)), min(u1, max(ua, ub))
+            if u0 > u1:
+                return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
 def segment_distance(ay, az, by, bz, cy, cz, dy, dz):
     """Distance between segments A-B and C-D in the y-z plane (0 where they cross)."""
     d1y, d1z, d2y, d2z = by - ay, bz - az, dy - cy, dz - cz
@@ -81,6 +109,8 @@ def blades_near(rotor, contact, time, c, t, length, intact, table, distance):
         if max(hy, ty) < ylo - distance or min(hy, ty) > yhi + distance \
                 or max(hz, tz) < zlo - distance or min(hz, tz) > zhi + distance \
                 or max(hx, tx) < xlo - reach or min(hx, tx) > xhi + reach:
+            continue
+        if not edge_meets_box(hy, hz, ty, tz, c, t, length, 0, n - 1, distance):
             continue
         for e in range(n):
             p1x, p1y, p1z, p2x, p2y, p2z = node_span(c, t, length, intact, e)
