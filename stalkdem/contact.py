@@ -68,7 +68,7 @@ def penetration_at(px, py, pz, q1x, q1y, q1z, q2x, q2y, q2z, xtol):
     return True, s, pz - zs
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def node_span(c, t, length, intact, e):
     """Lower and upper node of element e: mid-gap of the joint below/above while it
     holds (the clamp's own point for joint 0), else the element's own end."""
@@ -85,6 +85,18 @@ def node_span(c, t, length, intact, e):
         p2y = 0.5 * (p2y + c[e + 1, 1] - lb * t[e + 1, 1])
         p2z = 0.5 * (p2z + c[e + 1, 2] - lb * t[e + 1, 2])
     return p1x, p1y, p1z, p2x, p2y, p2z
+
+
+@njit(cache=True, error_model="numpy")
+def piece_of(intact, e):
+    """First and last element of the piece (run of elements held by intact joints)
+    that holds element e."""
+    lo, hi = e, e
+    while lo > 0 and intact[lo]:
+        lo -= 1
+    while hi + 1 < intact.shape[0] and intact[hi + 1]:
+        hi += 1
+    return lo, hi
 
 
 @njit(cache=True, error_model="numpy")
@@ -112,7 +124,10 @@ def contact_step(m, dt, stalk_speed):
     if res <= 0.0 or speed == 0.0 or r[R_BLADES] == 0.0:
         return dt, 0.0
     v = speed + stalk_speed
-    return min(dt, res * m.radius.min() / v), CONTACT_NEAR_STEPS * v * dt
+    thinnest = math.inf     # (a loop: numpy's min costs a second of compiling)
+    for e in range(m.radius.shape[0]):
+        thinnest = min(thinnest, m.radius[e])
+    return min(dt, res * thinnest / v), CONTACT_NEAR_STEPS * v * dt
 
 
 @njit(cache=True, error_model="numpy")

@@ -75,13 +75,20 @@ def make_work(n):
 # atomic increment and decrement) every step, and a compiled call that takes a whole
 # struct one per array.
 @njit(cache=True, error_model="numpy")
-def _zero_class(G, k):
-    """Zero force class k of G (every class for k < 0)."""
+def _zero_forces(G):
+    """Zero every force class of G."""
     for c in range(G.shape[0]):
-        if k < 0 or c == k:
-            for e in range(G.shape[1]):
-                for d in range(6):
-                    G[c, e, d] = 0.0
+        for e in range(G.shape[1]):
+            for d in range(6):
+                G[c, e, d] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _zero_springs(G):
+    """Zero the conservative class G[K_SPRING]."""
+    for e in range(G.shape[1]):
+        for d in range(6):
+            G[K_SPRING, e, d] = 0.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -126,7 +133,7 @@ def markers(m):
 
 @njit(cache=True, error_model="numpy")
 def _compute_forces(m, s, onset, law):
-    _zero_class(s.G, -1)
+    _zero_forces(s.G)
     spring_forces(s.c, s.t, m.length, s.intact, m.k_n, m.k_s, m.k_b, m.base_point,
                   m.base_tangent, m.mass, m.gravity, s.G, s.U_joint, s.acc)
     load_forces(m.load_elem, m.load_force, m.length, s.t, s.G)
@@ -259,7 +266,9 @@ def _advance(m, s, dt, nsteps, rec, joints, law, until, stop_at):
     damp, tmp, r, x, c1, t1 = wk.damp, wk.tmp, wk.r, wk.x, wk.c1, wk.t1
     resolve = contact_step(m, dt, 0.0)[0] < dt      # the model resolves contacts
     # no damper at all (global or bending): the damping sub-steps are skipped
-    damped = global_damping > 0.0 or (c_b.shape[0] > 0 and c_b.max() > 0.0)
+    damped = global_damping > 0.0
+    for j in range(c_b.shape[0]):
+        damped = damped or c_b[j] > 0.0
     for i in range(nsteps):
         if every > 0 and rcount[0] >= rtime.shape[0]:
             return i, 0          # the record buffer is full: the caller makes room
@@ -319,7 +328,7 @@ def _advance(m, s, dt, nsteps, rec, joints, law, until, stop_at):
             acc[A_TIME] = until   # (exactly: t + (until - t) may round off it)
         else:
             acc[A_TIME] += step
-        _zero_class(G, -1)
+        _zero_forces(G)
         spring_forces(c, t, length, intact, k_n, k_s, k_b, base_point, base_tangent, mass,
                       gravity, G, U_joint, acc)
         load_forces(load_elem, load_force, length, t, G)
@@ -356,7 +365,7 @@ def _advance(m, s, dt, nsteps, rec, joints, law, until, stop_at):
         if cut_now:
             # a joint broken at this step's end pushed over this whole step (it held at
             # t_n+1); from the next step on it pushes no more
-            _zero_class(G, K_SPRING)
+            _zero_springs(G)
             spring_forces(c, t, length, intact, k_n, k_s, k_b, base_point, base_tangent,
                           mass, gravity, G, U_joint, acc)
         if rigid:

@@ -61,7 +61,7 @@ import math
 
 from numba import njit
 
-from .contact import node_span
+from .contact import node_span, piece_of
 from .defaults import CONTACT_END_REACH
 from .geometry import add_force_at, element_end, point_velocity
 from .proximity import edge_meets_box
@@ -77,7 +77,7 @@ from .rotor import blade_edge, knife_velocity
 BY_EDGE_END, BY_NODE, BY_FREE_END = 0, 1, 2
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _normal(p1y, p1z, p2y, p2z):
     """Unit axis (a_y, a_z), unit normal n = (-a_z, a_y) (+z for an upright element)
     and length of the segment P1-P2 in the y-z plane."""
@@ -231,7 +231,7 @@ def new_contact(hx, hy, hz, tx, ty, tz, c, t, length, intact, lo, hi):
     return True, 1.0 if pbp <= pbm else -1.0, 1.0 if pap <= pam else -1.0
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _node_velocity(c, t, v, w, length, intact, e, side):
     """Velocity of element e's node at ``side`` (-1 lower, +1 upper): the mean of the
     two element ends at an intact joint (mid-gap), else the element's own end; and
@@ -248,7 +248,7 @@ def _node_velocity(c, t, v, w, length, intact, e, side):
     return vx, vy, vz, shared
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _push_node(G, t, length, e, side, shared, fy, fz):
     """Force (0, fy, fz) on element e's node at ``side``: half to each of the two
     element ends at a shared (mid-gap) node."""
@@ -262,18 +262,6 @@ def _push_node(G, t, length, e, side, shared, fy, fz):
                      0.5 * fz)
     else:
         add_force_at(G, 1, e, h * t[e, 0], h * t[e, 1], h * t[e, 2], 0.0, fy, fz)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _piece(intact, e):
-    """First and last element of the piece (run of elements held by intact joints)
-    that holds element e."""
-    lo, hi = e, e
-    while lo > 0 and intact[lo]:
-        lo -= 1
-    while hi + 1 < intact.shape[0] and intact[hi + 1]:
-        hi += 1
-    return lo, hi
 
 
 @njit(cache=True, error_model="numpy")
@@ -332,7 +320,7 @@ def contact_rates(kind, e, s, end, xy, xz, hy, hz, ty, tz, rotor, time, c, t, v,
             mz_, vkx, vky, vkz, v1y, v1z, v2y, v2z)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def lever_ratio(g1y, g1z, g2y, g2z):
     """The contact's inverse effective mass over that of an element end (4/m), for
     the depth's gradient (g1, g2) on an element's two nodes, the element a rigid rod
@@ -388,7 +376,7 @@ def passive_contact_forces(rotor, contact, time, c, t, v, w, length, intact, G, 
         f, kind, e, s, end, xy, xz = 0.0, BY_EDGE_END, 0, 0.0, 0.0, 0.0, 0.0
         if prev_e >= 0 and sigma != 0.0:
             # the contact goes on: its piece, its sides, any depth
-            lo, hi = _piece(intact, prev_e)
+            lo, hi = piece_of(intact, prev_e)
             f, kind, e, s, end, xy, xz = contact_depth(hx, hy, hz, tx, ty, tz, c, t,
                                                        length, intact, lo, hi, sigma,
                                                        vsig)
@@ -402,10 +390,10 @@ def passive_contact_forces(rotor, contact, time, c, t, v, w, length, intact, G, 
             # is the one its overlap is the shallower on
             best = 0.0
             point = ty == hy and tz == hz
-            k = 0
-            while k < n:
-                lo, hi = _piece(intact, k)
-                k = hi + 1
+            for k in range(n):
+                if k > 0 and intact[k]:
+                    continue      # not a piece's first element
+                lo, hi = piece_of(intact, k)
                 if not point and not edge_meets_box(hy, hz, ty, tz, c, t, length, lo,
                                                     hi, cap):
                     continue

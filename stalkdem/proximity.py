@@ -6,19 +6,19 @@ tolerance of it): the distance between two segments, the edge H-T and an element
 node span P1-P2, in y-z. The distance and the step near the stalk follow from the
 relative speed, the blade's fastest point's plus the stalk's fastest point's
 (:func:`stalkdem.contact.contact_step`). The stalk's bounding box, widened by the distance, is tested
-first, so a blade away from the stalk costs a few comparisons.
+first, then each piece's, so a blade away from the stalk costs a few comparisons.
 """
 import math
 
 from numba import njit
 
-from .contact import node_span
+from .contact import node_span, piece_of
 from .geometry import element_end, point_velocity
 from .layout import C_XTOL, CT_ELEMENT, R_BLADES
 from .rotor import blade_edge
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _point_segment(py, pz, ay, az, by, bz):
     """Distance from point P to segment A-B (y-z)."""
     dy, dz = by - ay, bz - az
@@ -41,19 +41,23 @@ def edge_meets_box(hy, hz, ty, tz, c, t, length, lo, hi, margin):
             px, py, pz = element_end(length, c, t, e, side)
             ylo, yhi = min(ylo, py), max(yhi, py)
             zlo, zhi = min(zlo, pz), max(zhi, pz)
-    u0, u1 = 0.0, 1.0
-    for k in range(2):
-        a, d = (hy, ty - hy) if k == 0 else (hz, tz - hz)
-        blo, bhi = (ylo - margin, yhi + margin) if k == 0 else (zlo - margin, zhi + margin)
-        if d == 0.0:
-            if a < blo or a > bhi:
-                return False
-        else:
-            ua, ub = (blo - a) / d, (bhi - a) / d
-            u0, u1 = max(u0, min(ua, ub)), min(u1, max(ua, ub))
-            if u0 > u1:
-                return False
-    return True
+    u0, u1 = _clip(hy, ty - hy, ylo - margin, yhi + margin, 0.0, 1.0)
+    if u0 > u1:
+        return False
+    u0, u1 = _clip(hz, tz - hz, zlo - margin, zhi + margin, u0, u1)
+    return u0 <= u1
+
+
+@njit(cache=True, error_model="numpy")
+def _clip(a, d, lo, hi, u0, u1):
+    """The part [u0, u1] of the parameter range where a + u d lies in [lo, hi] (empty:
+    u0 > u1): one slab of the slab test."""
+    if d == 0.0:
+        return (u0, u1) if lo <= a <= hi else (1.0, 0.0)
+    ua, ub = (lo - a) / d, (hi - a) / d
+    if ua > ub:
+        ua, ub = ub, ua
+    return max(u0, ua), min(u1, ub)
 
 
 @njit(cache=True, error_model="numpy")
@@ -110,10 +114,14 @@ def blades_near(rotor, contact, time, c, t, length, intact, table, distance):
                 or max(hz, tz) < zlo - distance or min(hz, tz) > zhi + distance \
                 or max(hx, tx) < xlo - reach or min(hx, tx) > xhi + reach:
             continue
-        if not edge_meets_box(hy, hz, ty, tz, c, t, length, 0, n - 1, distance):
-            continue
-        for e in range(n):
-            p1x, p1y, p1z, p2x, p2y, p2z = node_span(c, t, length, intact, e)
-            if segment_distance(hy, hz, ty, tz, p1y, p1z, p2y, p2z) <= distance:
-                return True
+        for k in range(n):
+            if k > 0 and intact[k]:
+                continue          # not a piece's first element
+            lo, hi = piece_of(intact, k)
+            if not edge_meets_box(hy, hz, ty, tz, c, t, length, lo, hi, distance):
+                continue
+            for e in range(lo, hi + 1):
+                p1x, p1y, p1z, p2x, p2y, p2z = node_span(c, t, length, intact, e)
+                if segment_distance(hy, hz, ty, tz, p1y, p1z, p2y, p2z) <= distance:
+                    return True
     return False

@@ -40,7 +40,7 @@ class Result:
     peak_force: np.ndarray    # (blades,) peak |F_z| over every step, N
     frames: Frames            # full states saved during the run; the last is the end
     wall_time: float          # s, stepping only
-    compile_time: float       # s, first call of the kernel (compile or cache load)
+    compile_time: float       # s, compiling the kernels or loading them from cache
     complete: bool = True
     message: str = ""
     version: str = ""

@@ -24,6 +24,7 @@ from tqdm import tqdm
 
 from . import defaults
 from . import layout as L
+from .compiling import compile_kernels
 from .integrator import advance
 from .limits import check_feasible
 from .model import Model, State, build_model, initial_state
@@ -213,6 +214,9 @@ def simulate(scene: Scene, progress: bool | None = None, state: State | None = N
     sim = scene.simulation
     with _CompileNotice(progress is not False):
         model = model or build_model(scene)
+        tc = _time.perf_counter()
+        compile_kernels(model)           # compiles the kernels, or loads them from cache
+        compile_time = _time.perf_counter() - tc
         state = initial_state(scene, model) if state is None else state.copy()
         plan = plan_run(scene, model, state)
         check_feasible(scene, model, plan.dt, plan.steps, plan.records, plan.frames)
@@ -222,9 +226,6 @@ def simulate(scene: Scene, progress: bool | None = None, state: State | None = N
         rec.record(model, state)         # record 0 and frame 0: the state at the start
         save_frame(frames, nframes, state)
         acc0 = state.acc.copy()
-        tc = _time.perf_counter()
-        advance(model, state, dt, 0, rec)  # compiles the kernel, or loads it from cache
-        compile_time = _time.perf_counter() - tc
     end = sim.duration
     record_cap = max(plan.records, defaults.MAX_RECORDS)
     # frames at every frame interval of the run's own time (the first step reaching it)
