@@ -2,13 +2,13 @@
 
     python benchmarks/compile_time.py      # about a minute; writes results/compile_time.md
 
-The kernel is compiled by numba on first use and cached on disk. This runs
+The kernels are compiled by numba on first use and cached on disk. This runs
 `stalkdem run` (the default scene, all writers) in fresh processes: first with an empty
 numba cache (what a new install pays once), then with that cache filled (every later
 run; the median of REPEATS). Reported: the process's wall time end to end, and of it the
-time the run spent compiling or loading the kernel (Result.compile_time, the first call
-of the stepping kernel; the force kernels compile when the initial state is built and are
-inside the end-to-end time only).
+time the run spent compiling or loading the kernels (Result.compile_time: the step and
+force kernels and everything they call, :func:`stalkdem.compiling.compile_kernels`, on
+a fresh cache with its fork compiling the contact law on the second core).
 """
 from __future__ import annotations
 
@@ -43,6 +43,7 @@ def one_run(cache_dir: str, out_dir: str) -> dict:
 
 def main() -> None:
     import stalkdem
+    load_before = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="stalkdem-numba-cache-") as cache, \
             tempfile.TemporaryDirectory(prefix="stalkdem-out-") as out:
         cold = one_run(cache, str(Path(out) / "cold"))
@@ -54,8 +55,11 @@ def main() -> None:
              f"Written by `benchmarks/compile_time.py` on {now:%Y-%m-%d %H:%M %Z}; "
              f"{platform.machine()}, {os.cpu_count()} cores, Python "
              f"{platform.python_version()}, stalkdem {stalkdem.__version__}. The default "
-             "scene with every writer, in fresh processes.", "",
-             "| run | end to end [s] | kernel compile or cache load [s] | stepping [s] |",
+             "scene with every writer, in fresh processes. Load average (1/5/15 min) "
+             "before: " + "/".join(f"{x:.2f}" for x in load_before) + ", after: "
+             + "/".join(f"{x:.2f}" for x in os.getloadavg()) + " (the first run's "
+             "compile uses both cores: a busy machine lengthens it).", "",
+             "| run | end to end [s] | compiling the kernels, or loading them [s] | stepping [s] |",
              "|---|---|---|---|",
              f"| first (empty numba cache) | {cold['wall_s']:.2f} | "
              f"{cold['compile_s']:.2f} | {cold['stepping_s']:.3f} |",
