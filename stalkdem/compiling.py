@@ -74,10 +74,23 @@ def _can_fork() -> bool:
             and threading.current_thread() is threading.main_thread())
 
 
+def _contact_law_cached(model: Model) -> bool:
+    """Whether numba's cache holds an entry for the model's contact law's function
+    (then there is nothing for a fork to do). Reads numba's cache locator, not a public
+    interface: when it cannot tell, False (a fork that only loads costs a few tenths of
+    a second)."""
+    f = passive_contact_forces if markers(model)[1].ndim == 2 else contact_forces
+    try:
+        return os.path.exists(f._cache._cache_file._index_path)
+    except AttributeError:
+        return False
+
+
 def _fork_contact_law(model: Model, s) -> int:
-    """Start a fork that compiles (or loads) the contact law's function into the cache
-    and exits; its pid, or 0 when no fork was made."""
-    if not _can_fork():
+    """Start a fork that compiles the contact law's function into the cache and exits;
+    its pid, or 0 when no fork was made (the function is cached already, or forking is
+    not safe here)."""
+    if not _can_fork() or _contact_law_cached(model):
         return 0
     try:
         pid = os.fork()
@@ -119,9 +132,7 @@ def compile_kernels(model: Model) -> None:
     pid = _fork_contact_law(model, s.copy())
     try:
         advance(model, s, 1.0, 0, Records.none(s))    # the step kernel (no step taken)
-        scratch = s.copy()
-        compute_forces(model, scratch, model.contact[L.C_MAXPEN])
-        _compile_contact_law(model, scratch)          # loaded: compiled by now
+        compute_forces(model, s.copy(), model.contact[L.C_MAXPEN])   # the force kernel
     finally:
         _reap(pid)
     _ready.add(key)
