@@ -1,5 +1,5 @@
 """Shared helpers for the tests: scenes for bending and contact checks, signal
-measurement, the runs and programs the hand-off tests share, and a fake crop.
+measurement, the runs and programs the hand-off tests share, a fake and a real crop.
 
 Runs are cached per test session (functools.lru_cache or session fixtures), so every
 test module shares them."""
@@ -203,6 +203,185 @@ def fake_crop(base=None, origins=CROP_ORIGINS, time_origins=CROP_TIME_ORIGINS):
         r.time_origin = float(t)
         results.append(r)
     return FakeCrop(results)
+
+
+# ------------------------------------------------------------------ a real crop
+#: stalks of the hand-off tests' crop (the issue asks for a crop of at least 50)
+CROP_STALKS = 50
+#: the stream plane of the crop's hand-off tests, m (world z): the strip is z in
+#: [0, 0.02] m; 196 of the crop's 257 segments cross it, 95 of them between two of
+#: their stalk's saved states (the others are past it when first seen free)
+CROP_PLANE_Z = 0.5
+
+
+def crop_scene(stalks: int = CROP_STALKS) -> Scene:
+    """The hand-off tests' crop: ``stalks`` stalks with the source's scatter (the [crop]
+    defaults: each joint's bending spring and damper lognormal with CoVs 41 % and 21 %),
+    at random places (layout 'random') on a strip 2 m wide and 0.02 m long, under 40
+    knife rows of 0.05 m, each turned 3 degrees from the last. Stalks do not touch in
+    stalkdem, and a segment moves in its stalk's plane x = const, so stalks closer
+    than a stalk diameter in x would throw segments through each other (in a flow code
+    two such bodies can enter overlapping, and are pushed apart in their entry step):
+    seed 477 is the first whose 50 stalks are all more than 5 mm apart in x. The stalks
+    are shorter than the default (0.2 m of 10 elements of the default's 20 mm) and the
+    rotor advances faster (6 m/s), so that each stalk's window is short and all of them
+    end within 11 ms of crop time: the flow codes then run some 10 000 steps for the
+    whole crop. Measured: 3 s for the crop; 257 segments of 1 to 3 elements, 5 or 6 a
+    stalk."""
+    s = Scene()
+    c = s.crop
+    c.stalks = stalks
+    c.layout, c.seed = "random", 477
+    c.width, c.length, c.density = 2.0, 0.02, "auto"
+    c.knife_rows = 40
+    s.rotor.advance_speed = 6.0
+    s.stalk.length, s.stalk.elements = 0.2, 10
+    return s
+
+
+@functools.lru_cache(maxsize=None)
+def real_crop():
+    """The crop of :func:`crop_scene`, run once per session (one worker: no process
+    pool inside the test run)."""
+    from stalkdem import crop
+    return crop.run_crop(crop_scene(), progress=False, workers=1)
+
+
+@dataclasses.dataclass
+class CropSegment:
+    """A chopped segment of a crop as stalkdem has it at the end of its stalk's window:
+    world frame, crop time."""
+    stalk: int
+    segment: int                  # index among its stalk's segments (along the stalk)
+    first: int
+    last: int
+    time: float                   # crop time of the state, s
+    mass: float                   # kg
+    com: np.ndarray               # (3,) m
+    velocity: np.ndarray          # (3,) m/s
+    angular_velocity: np.ndarray  # (3,) rad/s
+    angular_momentum: np.ndarray  # (3,) kg m^2/s about the centre of mass (I w)
+
+
+def crop_segments(cr) -> dict:
+    """{(stalk, segment): CropSegment} of every chopped segment of crop result ``cr``,
+    from each stalk's own Result placed by its origin and time origin."""
+    out = {}
+    for i, r in enumerate(cr.results):
+        for k, p in enumerate(r.segments):
+            out[(i, k)] = CropSegment(
+                stalk=i, segment=k, first=p.first, last=p.last,
+                time=float(r.time_origin + r.final.time), mass=p.mass,
+                com=p.com + r.origin, velocity=p.velocity,
+                angular_velocity=p.angular_velocity,
+                angular_momentum=p.inertia @ p.angular_velocity)
+    return out
+
+
+@pytest.fixture(scope="session")
+def crop_run():
+    """The real crop (:func:`real_crop`), checked to be one: every stalk complete and
+    out of the rotor's reach at its end, chopped into several segments (at least 4 a
+    stalk, some of them bent bodies of 3 elements), its stalks more than a diameter
+    apart in x and their segments in their planes, its stalks at different crop times,
+    and stalkdem's own segment table (world frame, segments.csv) the one
+    :func:`crop_segments` gives."""
+    cr = real_crop()
+    n = len(cr.results)
+    assert n == CROP_STALKS
+    assert all(o.complete and not o.in_reach_at_end for o in cr.outcomes)
+    x = np.sort(cr.draw.x)
+    assert np.diff(x).min() > 2 * cr.draw.outer_radius.max() + 1e-3
+    segs = crop_segments(cr)
+    assert all(s.com[0] == cr.draw.x[s.stalk] and s.velocity[0] == 0.0
+               for s in segs.values())          # in its stalk's plane
+    per_stalk = np.bincount([k[0] for k in segs], minlength=n)
+    assert per_stalk.min() >= 4 and len(segs) > 4 * n
+    assert max(s.last - s.first for s in segs.values()) >= 2
+    ends = [s.time for s in segs.values()]
+    assert len({r.time_origin for r in cr.results}) > 1 and max(ends) > min(ends)
+    cols, table = cr.segment_table()
+    assert table.shape[0] == len(segs)
+    c = {name: i for i, name in enumerate(cols)}
+    for row in table:
+        s = segs[(int(row[c["stalk"]]), int(row[c["segment"]]))]
+        assert row[c["state_time_s"]] == s.time and row[c["mass_kg"]] == s.mass
+        assert np.allclose(row[c["com_x_m"]:c["com_z_m"] + 1], s.com, rtol=0, atol=1e-15)
+        assert np.array_equal(row[c["velocity_x_m_s"]:c["velocity_z_m_s"] + 1],
+                              s.velocity)
+        assert np.array_equal(row[c["spin_x_rad_s"]:c["spin_z_rad_s"] + 1],
+                              s.angular_velocity)
+    return cr
+
+
+def crop_stream_segments(cr, bodies) -> dict:
+    """{(stalk, segment): CropSegment} for the stream hand-off's ``bodies`` of crop
+    result ``cr``: each body's segment as stalkdem has it in its stalk's latest saved
+    frame at or before the body's time (a crossing is found between two saved frames,
+    and the segment flies free from the earlier one; a segment first seen free already
+    past the plane is taken at that frame), world frame and crop time: the reference
+    :func:`assert_crop_bodies` carries to the body's time in free flight."""
+    out = {}
+    for bd in bodies:
+        r = cr.results[bd.stalk]
+        fr = r.frames
+        local = bd.time - r.time_origin
+        k = int(np.searchsorted(fr.time, local + 1e-12, side="right")) - 1
+        p = [p for p in stalkdem.find_pieces(r.model, fr.state(k)) if p.first == bd.first]
+        assert len(p) == 1 and not p[0].attached and p[0].last == bd.last, (bd.stalk, k)
+        p = p[0]
+        out[(bd.stalk, bd.segment)] = CropSegment(
+            stalk=bd.stalk, segment=bd.segment, first=p.first, last=p.last,
+            time=float(r.time_origin + fr.time[k]), mass=p.mass, com=p.com + r.origin,
+            velocity=p.velocity, angular_velocity=p.angular_velocity,
+            angular_momentum=p.inertia @ p.angular_velocity)
+    return out
+
+
+def assert_crop_bodies(got: dict, want: dict, gravity, what: str, rel: float = 1e-10,
+                       com_tol: float = 1e-9):
+    """Bodies a flow code has at their entry (or was written), ``got``: {(stalk,
+    segment): dict(time, mass, momentum, angular_momentum about the centre of mass,
+    optional com)}, against the crop's segments ``want`` ({(stalk, segment):
+    CropSegment}), each carried in free flight from its time to the body's (momentum
+    m (v + g tau), centre of mass on its parabola, angular momentum kept): exactly the
+    same bodies (none missing, none extra: the count), each body's mass, momentum and
+    angular momentum to ``rel`` of its own size (its centre of mass, when given, to
+    ``com_tol`` m), and the totals of mass and momentum to ``rel`` of their sums of
+    sizes. ``what`` names the check in a failure's message."""
+    g = np.asarray(gravity, float)
+    missing, extra = sorted(set(want) - set(got)), sorted(set(got) - set(want))
+    assert not missing and not extra, \
+        f"{what}: (stalk, segment) missing {missing[:5]}, not in the crop {extra[:5]}"
+    M = P = P_want = 0.0
+    scale = 0.0
+    for key in sorted(want):
+        w, b = want[key], got[key]
+        tau = float(b["time"]) - w.time
+        p = w.mass * (np.asarray(w.velocity) + g * tau)
+        assert b["mass"] == pytest.approx(w.mass, rel=rel, abs=0), (what, key, "mass")
+        assert np.abs(np.asarray(b["momentum"]) - p).max() <= rel * np.linalg.norm(p), \
+            (what, key, "momentum", b["momentum"], p)
+        L, Lw = np.asarray(b["angular_momentum"]), np.asarray(w.angular_momentum)
+        assert np.abs(L - Lw).max() <= rel * np.linalg.norm(Lw) + 1e-300, \
+            (what, key, "angular momentum", L, Lw)
+        if b.get("com") is not None:
+            com = w.com + np.asarray(w.velocity) * tau + 0.5 * g * tau * tau
+            assert np.abs(np.asarray(b["com"]) - com).max() <= com_tol, (what, key, "com")
+        M, P, P_want = M + b["mass"], P + np.asarray(b["momentum"]), P_want + p
+        scale += np.linalg.norm(p)
+    assert M == pytest.approx(math.fsum(w.mass for w in want.values()), rel=rel, abs=0)
+    assert np.abs(P - P_want).max() <= rel * scale, (what, "total momentum")
+
+
+@functools.lru_cache(maxsize=None)
+def no_segment_crop():
+    """A crop of three stalks of :func:`crop_scene` with cutting off: nothing to hand
+    on."""
+    from stalkdem import crop
+    scene = crop_scene(3)
+    scene.cut.enabled = False
+    return crop.run_crop(scene, progress=False, workers=1)
 
 
 @functools.lru_cache(maxsize=None)
