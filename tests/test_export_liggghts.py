@@ -16,8 +16,8 @@ from stalkdem import layout as L
 from stalkdem.rotor import blade_edge
 from exporters import ExportError, handoff, liggghts, meshes
 from conftest import default_run, require_program, run_program
-from conftest import (CROP_ORIGINS, CROP_TIME_ORIGINS, fake_crop, multi_segment_run,
-                           no_segment_run)
+from conftest import (CROP_PLANE_Z, assert_crop_bodies, crop_segments,
+                      crop_stream_segments, no_segment_crop, no_segment_run)
 
 #: LIGGGHTS's Monte-Carlo tries per template in the tests (the template's mass and
 #: inertia are given, the Monte-Carlo result is not used; fewer tries start faster and
@@ -203,31 +203,53 @@ def test_handoff_stream_crossing():
                            rtol=1e-12, atol=1e-12)
 
 
-def test_handoff_crop_translated_shifted_and_numbered():
-    base = multi_segment_run()
-    crop = fake_crop(base)
-    h = handoff.at_end(crop)
-    segs = base.segments
-    assert h.stalks == 3 and len(h.bodies) == 3 * len(segs) == h.segments
+def _states(bodies):
+    """Hand-off bodies keyed (stalk, segment), as assert_crop_bodies takes them."""
+    return {(b.stalk, b.segment): dict(time=b.time, mass=b.mass, momentum=b.momentum,
+                                       com=b.com,
+                                       angular_momentum=b.inertia @ b.angular_velocity)
+            for b in bodies}
+
+
+def test_handoff_crop_translated_shifted_and_numbered(crop_run):
+    """A real crop's bodies: every segment of every stalk, placed by its stalk's origin
+    and on the crop's clock by its time origin, numbered in one sequence by time; in
+    stream mode the plane is in the world and each stalk's bodies are those of its own
+    stream hand-off."""
+    cr = crop_run
+    segs = crop_segments(cr)
+    h = handoff.at_end(cr)
+    assert h.stalks == len(cr.results) and h.segments == len(h.bodies) == len(segs)
     assert [b.index for b in h.bodies] == list(range(len(h.bodies)))
-    keys = {(b.stalk, b.segment) for b in h.bodies}
-    assert len(keys) == len(h.bodies)                       # unique ids
+    times = [b.time for b in h.bodies]
+    assert times == sorted(times) and h.time == min(s.time for s in segs.values())
+    assert sorted((b.stalk, b.segment) for b in h.bodies) == sorted(segs)   # unique ids
     for b in h.bodies:
-        p = segs[b.segment]
-        o = np.asarray(CROP_ORIGINS[b.stalk])
-        assert np.allclose(b.com, p.com + o, rtol=0, atol=1e-15)
-        assert b.time == pytest.approx(base.final.time + CROP_TIME_ORIGINS[b.stalk],
-                                       abs=1e-15)
-        assert np.array_equal(b.velocity, p.velocity)
-    assert h.time == pytest.approx(base.final.time)
-    # stream: the plane is in the world, each stalk crosses it later by its time origin
-    hs = handoff.stream(crop, 0.1)
-    one = handoff.stream(base, 0.1)
-    assert len(hs.bodies) == 3 * len(one.bodies)
-    for b in hs.bodies:
-        ref = [x for x in one.bodies if x.segment == b.segment][0]
-        assert b.time == pytest.approx(ref.time + CROP_TIME_ORIGINS[b.stalk], abs=1e-14)
-        assert b.com[2] == pytest.approx(0.1, abs=1e-12)
+        s = segs[(b.stalk, b.segment)]
+        assert (b.first, b.last) == (s.first, s.last)
+        assert b.time == pytest.approx(s.time, rel=0, abs=1e-15)
+        assert np.allclose(b.com, s.com, rtol=0, atol=1e-15)
+        assert np.array_equal(b.velocity, s.velocity)
+        assert b.mass == pytest.approx(s.mass, rel=1e-14)
+    assert_crop_bodies(_states(h.bodies), segs, h.gravity, "at-end hand-off")
+    hs = handoff.stream(cr, CROP_PLANE_Z)
+    crossed = {(b.stalk, b.segment) for b in hs.bodies}
+    assert hs.stalks == len(cr.results) and hs.segments == len(segs)
+    assert crossed.isdisjoint(hs.missing) and crossed | set(hs.missing) == set(segs)
+    assert sum(b.crossed for b in hs.bodies) >= 50      # crossings interpolated
+    assert_crop_bodies(_states(hs.bodies), crop_stream_segments(cr, hs.bodies),
+                       hs.gravity, "stream hand-off")
+    for k, r in enumerate(cr.results):
+        one = handoff.stream(r, CROP_PLANE_Z)   # the stalk alone, placed as in the crop
+        mine = [b for b in hs.bodies if b.stalk == k]
+        assert [b.segment for b in mine] == [b.segment for b in one.bodies]
+        assert [s for _, s in one.missing] == [s for st, s in hs.missing if st == k]
+        for b, o in zip(mine, one.bodies):
+            assert b.time == o.time and b.crossed == o.crossed
+            assert np.array_equal(b.com, o.com) and np.array_equal(b.velocity, o.velocity)
+            if b.crossed:
+                assert b.com[2] == pytest.approx(CROP_PLANE_Z, abs=1e-12)
+            assert b.time > r.time_origin
 
 
 def test_handoff_errors_and_nothing_to_hand_on():
@@ -264,8 +286,9 @@ def test_no_segment_writes_a_note_and_an_empty_manifest(tmp_path):
     # a stream plane nobody crosses and a crop of stalks with no segment: the same
     folder = liggghts.write(default_run(), tmp_path / "far", mode="stream", plane_z=1e3)
     assert "crosses the plane" in (folder / "NOTHING_TO_HAND_ON.txt").read_text()
-    folder = liggghts.write(fake_crop(none), tmp_path / "crop", mode="inflow")
-    assert "none of the crop's 3 stalks" in (folder / "NOTHING_TO_HAND_ON.txt").read_text()
+    folder = liggghts.write(no_segment_crop(), tmp_path / "crop", mode="inflow")
+    note = (folder / "NOTHING_TO_HAND_ON.txt").read_text()
+    assert "none of the crop's 3 stalks" in note and "cut" in note
 
 
 def test_unwritable_path_and_bad_housing(tmp_path):
@@ -412,36 +435,91 @@ def test_liggghts_stream_inserts_in_simulated_time(tmp_path):
     _check_entries(other, m, dt=dt2)
 
 
-def test_liggghts_crop_serial_and_mpi(tmp_path):
-    """Without the knives: at the end of this run blade 1 still pushes segment 0
-    (elements 10-11), so in LIGGGHTS the knife would touch that body in its entry step
-    and its entry state would be the knife's push, not the hand-off's."""
-    crop = fake_crop()
-    base = crop.results[0]
-    assert base.contact_element[-1, 1] == 11
-    h = handoff.at_end(crop)
-    folder = liggghts.write(crop, tmp_path / "serial", mode="at-end", rotor=False)
+def _readback(m, seen):
+    """What LIGGGHTS has of every body at the end of its entry step (_check_entries's
+    ``seen``), keyed (stalk, segment), for assert_crop_bodies: its mass, momentum,
+    centre of mass, and its spin as stalkdem's angular momentum (the segment's inertia
+    at entry from bodies.json times LIGGGHTS's omega), at the step's time."""
+    t1, dt = m["stalkdem_time_of_step1_s"], m["dt_s"]
+    return {(r["stalk"], r["segment"]): dict(
+        time=t1 + (r["entry_step"] - 1) * dt, mass=seen[r["body"]]["mass"],
+        momentum=seen[r["body"]]["momentum"], com=seen[r["body"]]["com"],
+        angular_momentum=np.array(r["inertia_kg_m2"]) @ seen[r["body"]]["omega"])
+        for r in m["bodies"]}
+
+
+def _written(m):
+    """bodies.json's rows, keyed (stalk, segment), for assert_crop_bodies."""
+    return {(r["stalk"], r["segment"]): dict(
+        time=r["time_s"], mass=r["mass_kg"], com=r["com_m"],
+        momentum=r["mass_kg"] * np.array(r["velocity_m_s"]),
+        angular_momentum=r["angular_momentum_kg_m2_s"]) for r in m["bodies"]}
+
+
+#: LIGGGHTS's centre of mass of an inserted body: anywhere in its insertion region
+ENTRY_COM_TOL = 2 * liggghts.REGION_HALF + 1e-12
+
+
+def test_liggghts_crop_serial_and_mpi(crop_run, tmp_path):
+    """The real crop (50 stalks, 257 segments) at the end of each stalk's window: every
+    stalk's bodies enter at its end time (crop time), with the knives; serial and on two
+    ranks LIGGGHTS has, at each body's entry, the crop's segments: count, mass, momentum
+    and spin to 1e-10 (each body and the totals), and the two runs agree."""
+    cr = crop_run
+    segs = crop_segments(cr)
+    folder = liggghts.write(cr, tmp_path / "serial", mode="at-end")
     m = _manifest(folder)
-    assert m["stalks"] == 3 and len(m["bodies"]) == 3 * len(base.segments)
-    pieces = [(base.segments[b.segment], np.asarray(CROP_ORIGINS[b.stalk]))
-              for b in h.bodies]
-    _check_against_segments(m, pieces)
-    # the stalks' bodies enter at their stalks' end times (crop time)
-    dt = m["dt_s"]
+    g = m["gravity_m_s2"]
+    assert m["stalks"] == len(cr.results) and len(m["bodies"]) == len(segs)
+    assert_crop_bodies(_written(m), segs, g, "bodies.json")
+    # the stalks' bodies enter at their stalks' end times (crop time), to half a step
+    dt, t1 = m["dt_s"], m["stalkdem_time_of_step1_s"]
     for row in m["bodies"]:
-        assert row["entry_step"] == 1 + round(CROP_TIME_ORIGINS[row["stalk"]] / dt)
-    # alike bodies share a template (single elements, and here the copied stalks)
-    assert len({row["template"] for row in m["bodies"]}) <= len(base.segments)
-    _run(folder, "runTime", 0.001)
+        end = segs[(row["stalk"], row["segment"])].time
+        assert row["entry_step"] == 1 + round((end - t1) / dt)
+        assert abs(row["time_s"] - end) <= 0.5 * dt * (1 + 1e-9)
+        assert sum(row["sphere_masses_kg"]) == pytest.approx(row["mass_kg"], rel=1e-14)
+    assert len({row["entry_step"] for row in m["bodies"]}) > 10
+    # alike bodies share a template (here the many single elements)
+    assert len({row["template"] for row in m["bodies"]}) < len(m["bodies"])
+    _run(folder, "runTime", 1e-5)
     serial = _check_entries(folder, m)
-    par = liggghts.write(crop, tmp_path / "mpi", mode="at-end", rotor=False)
-    _run(par, "runTime", 0.001, mpi=True)
+    assert_crop_bodies(_readback(m, serial), segs, g, "LIGGGHTS at entry",
+                       com_tol=ENTRY_COM_TOL)
+    par = liggghts.write(cr, tmp_path / "mpi", mode="at-end")
+    _run(par, "runTime", 1e-5, mpi=True)
     mpi = _check_entries(par, m)
+    assert_crop_bodies(_readback(m, mpi), segs, g, "LIGGGHTS on 2 ranks at entry",
+                       com_tol=ENTRY_COM_TOL)
     for k in serial:
         assert serial[k]["spheres"] == mpi[k]["spheres"]
         assert serial[k]["mass"] == mpi[k]["mass"]
         assert np.abs(serial[k]["momentum"] - mpi[k]["momentum"]).max() <= \
             1e-12 * np.linalg.norm(serial[k]["momentum"])
+
+
+def test_liggghts_crop_stream(crop_run, tmp_path):
+    """The real crop in stream mode: each segment enters at its crossing of z = 0.5 m
+    (world frame, crop time; three quarters of them cross it within their stalks'
+    windows), every crop segment either entered or listed as missing; LIGGGHTS has, at
+    each body's entry, stalkdem's segment as it flies there from its stalk's last saved
+    frame before: count, mass, momentum and spin to 1e-10."""
+    cr = crop_run
+    segs = crop_segments(cr)
+    h = handoff.stream(cr, CROP_PLANE_Z)
+    folder = liggghts.write(cr, tmp_path, mode="stream", plane_z=CROP_PLANE_Z)
+    m = _manifest(folder)
+    assert m["segments_of_run"] == len(segs)
+    keys = {(r["stalk"], r["segment"]) for r in m["bodies"]}
+    assert keys | {tuple(k) for k in m["missing_segments"]} == set(segs)
+    assert len(keys) == len(m["bodies"]) > len(segs) // 2
+    assert len({row["entry_step"] for row in m["bodies"]}) > 50
+    want = crop_stream_segments(cr, h.bodies)
+    g = m["gravity_m_s2"]
+    assert_crop_bodies(_written(m), want, g, "bodies.json")
+    _run(folder, "runTime", 1e-5)
+    assert_crop_bodies(_readback(m, _check_entries(folder, m)), want, g,
+                       "LIGGGHTS at entry", com_tol=ENTRY_COM_TOL)
 
 
 def test_liggghts_inflow_is_statistical(tmp_path):
