@@ -16,7 +16,8 @@ from stalkdem import layout as L
 from stalkdem.rotor import blade_edge
 from exporters import ExportError, handoff, meshes, yade
 from conftest import default_run, require_program, run_program
-from conftest import CROP_ORIGINS, CROP_TIME_ORIGINS, fake_crop, no_segment_run
+from conftest import (CROP_PLANE_Z, assert_crop_bodies, crop_segments,
+                      crop_stream_segments, no_segment_crop, no_segment_run)
 
 STEPS = 200
 # Tolerances [measured]: clump mass and centre = the segment's (members carry the
@@ -108,8 +109,9 @@ def test_no_segment_writes_a_note_and_an_empty_manifest(tmp_path):
         assert none.handoff_note() in (folder / "NOTHING_TO_HAND_ON.txt").read_text()
         m = json.loads((folder / "bodies.json").read_text())
         assert m["bodies"] == [] and m["total_mass_kg"] == 0.0
-    folder = yade.write(fake_crop(none), tmp_path / "crop")
-    assert "none of the crop's 3 stalks" in (folder / "NOTHING_TO_HAND_ON.txt").read_text()
+    folder = yade.write(no_segment_crop(), tmp_path / "crop")
+    note = (folder / "NOTHING_TO_HAND_ON.txt").read_text()
+    assert "none of the crop's 3 stalks" in note and "cut" in note
 
 
 def test_yade_clumps_read_back(tmp_path):
@@ -144,37 +146,83 @@ def test_yade_clumps_read_back(tmp_path):
     assert np.abs(P1 - (P + h.mass * g * (t - 0.5 * dt))).max() <= 1e-10 * np.linalg.norm(P)
 
 
-def test_yade_crop_stream_enters_at_crossing_times(tmp_path):
-    crop = fake_crop()
-    h = handoff.stream(crop, 0.1)
-    assert h.stalks == 3 and len(h.bodies) > 6
-    folder = yade.write(crop, tmp_path, mode="stream", plane_z=0.1, rotor=False)
+def _written(m):
+    """bodies.json's rows (rigid), keyed (stalk, segment), for assert_crop_bodies."""
+    return {(r["stalk"], r["segment"]): dict(
+        time=r["time"], mass=r["mass"], com=r["com"],
+        momentum=r["mass"] * np.asarray(r["vel"]),
+        angular_momentum=np.asarray(r["inertia"]) @ np.asarray(r["angvel"]))
+        for r in m["bodies"]}
+
+
+def _crop_clumps(folder, h):
+    """Run a crop's clump export until its last body has entered; check every clump as
+    YADE built it against its hand-off body carried to its entry step (_check_clump)
+    and return what YADE has at entry, keyed (stalk, segment), for assert_crop_bodies:
+    mass, momentum (YADE's velocity is half a step back), centre of mass, and its spin
+    as stalkdem's angular momentum (the segment's inertia at entry, from bodies.json,
+    times YADE's angVel)."""
     m = json.loads((folder / "bodies.json").read_text())
     dt = m["dt_s"]
-    last = max(row["entry_iter"] for row in m["bodies"])
-    out = _yade(folder, last + 2, "out.json")
+    out = _yade(folder, max(row["entry_iter"] for row in m["bodies"]) + 1, "out.json")
     assert len(out["built"]) == len(h.bodies) == len(m["bodies"])
     rows = {row["body"]: row for row in m["bodies"]}
     g = np.asarray(h.gravity)
-    seen = set()
+    got = {}
     for built in out["built"]:
         row = rows[built["body"]]
         b = h.bodies[built["body"] - 1]
+        assert (row["stalk"], row["segment"]) == (b.stalk, b.segment)
         assert built["iter"] == row["entry_iter"] == round((b.time - h.time) / dt)
-        seen.add((row["stalk"], row["segment"]))
         # the body carried to its entry step's time, then built exactly
-        exact = handoff.propagate(b, h.time + row["entry_iter"] * dt - b.time, g)
-        _check_clump(built, exact, g, dt)
-        o = np.asarray(CROP_ORIGINS[row["stalk"]])
-        assert np.all(np.abs(np.asarray(built["pos"])[:1] - o[:1]) < 1e-12)
-    assert len(seen) == len(h.bodies)                # unique ids across the stalks
-    assert {row["stalk"] for row in m["bodies"]} == {0, 1, 2}
-    # each later stalk's bodies enter its time origin later
-    seg = min(b.segment for b in h.bodies)
-    t0 = [b.time for b in h.bodies if b.stalk == 0 and b.segment == seg][0]
-    for s in (1, 2):
-        ts = [b.time for b in h.bodies if b.stalk == s and b.segment == seg][0]
-        assert ts - t0 == pytest.approx(CROP_TIME_ORIGINS[s], abs=1e-12)
+        t = h.time + row["entry_iter"] * dt
+        _check_clump(built, handoff.propagate(b, t - b.time, g), g, dt)
+        got[(b.stalk, b.segment)] = dict(
+            time=t, mass=built["mass"], com=built["pos"],
+            momentum=built["mass"] * (np.asarray(built["vel"]) + 0.5 * g * dt),
+            angular_momentum=np.asarray(row["inertia"]) @ np.asarray(built["angVel"]))
+    return got
+
+
+def test_yade_crop_clumps_enter_at_their_stalks_end_times(crop_run, tmp_path):
+    """The real crop (50 stalks, 257 segments) at the end of each stalk's window, with
+    the knives: every clump enters at its stalk's end time (crop time, to half a step)
+    and YADE has, at each body's entry, the crop's segments: count, mass, momentum and
+    spin to 1e-10 (each body and the totals)."""
+    cr = crop_run
+    segs = crop_segments(cr)
+    h = handoff.at_end(cr)
+    folder = yade.write(cr, tmp_path)
+    m = json.loads((folder / "bodies.json").read_text())
+    assert m["stalks"] == len(cr.results) and m["segments_of_run"] == len(segs)
+    g = m["gravity_m_s2"]
+    assert_crop_bodies(_written(m), segs, g, "bodies.json")
+    dt, t0 = m["dt_s"], m["stalkdem_time_of_yade_time0_s"]
+    for row in m["bodies"]:
+        end = segs[(row["stalk"], row["segment"])].time
+        assert row["entry_iter"] == round((end - t0) / dt)
+    assert len({row["entry_iter"] for row in m["bodies"]}) > 10
+    assert_crop_bodies(_crop_clumps(folder, h), segs, g, "YADE at entry")
+
+
+def test_yade_crop_stream_enters_at_crossing_times(crop_run, tmp_path):
+    """The real crop in stream mode (z = 0.5 m, world frame): each clump enters at its
+    crossing time (crop time), every crop segment either entered or listed as missing;
+    YADE has, at each body's entry, stalkdem's segment as it flies there from its
+    stalk's last saved frame before: count, mass, momentum and spin to 1e-10."""
+    cr = crop_run
+    segs = crop_segments(cr)
+    h = handoff.stream(cr, CROP_PLANE_Z)
+    folder = yade.write(cr, tmp_path, mode="stream", plane_z=CROP_PLANE_Z)
+    m = json.loads((folder / "bodies.json").read_text())
+    keys = {(row["stalk"], row["segment"]) for row in m["bodies"]}
+    assert len(keys) == len(m["bodies"]) > len(segs) // 2        # unique ids
+    assert keys | {tuple(k) for k in m["missing_segments"]} == set(segs)
+    assert len({row["stalk"] for row in m["bodies"]}) == len(cr.results)
+    want = crop_stream_segments(cr, h.bodies)
+    g = m["gravity_m_s2"]
+    assert_crop_bodies(_written(m), want, g, "bodies.json")
+    assert_crop_bodies(_crop_clumps(folder, h), want, g, "YADE at entry")
 
 
 def test_yade_clumps_stable_for_1e6_steps_and_come_to_rest(tmp_path):
@@ -331,29 +379,36 @@ def test_flexible_chain_mass_and_angular_momentum(tmp_path):
     assert {1, 2, 5} <= sizes
 
 
-def test_flexible_crop_chains_enter_at_their_stalks_end_times(tmp_path):
-    """A crop's chains are made at YADE's start in their rest shapes, out of the scene,
-    and placed where stalkdem has them at their stalks' end times (crop time)."""
-    crop = fake_crop()
-    base = crop.results[0]
-    folder = yade.write(crop, tmp_path, flexible=True, rotor=False)
+def test_flexible_crop_chains_enter_at_their_stalks_end_times(crop_run, tmp_path):
+    """The real crop's chains are made at YADE's start in their rest shapes, out of the
+    scene, and placed where stalkdem has them at their stalks' end times (crop time):
+    each chain, as it enters, has its segment's mass, momentum and angular momentum to
+    1e-10 (about its centre of mass; about the origin to 1e-9 of its spin's share).
+    The chain enters on the step nearest its time with the state of that time."""
+    cr = crop_run
+    segs = crop_segments(cr)
+    folder = yade.write(cr, tmp_path, flexible=True, rotor=False)
     m = json.loads((folder / "bodies.json").read_text())
-    dt = m["dt_s"]
-    assert len(m["bodies"]) == 3 * len(base.segments)
-    last = max(row["entry_iter"] for row in m["bodies"])
-    out = _yade(folder, last + 10, "out.json")
+    dt, t0 = m["dt_s"], m["stalkdem_time_of_yade_time0_s"]
+    assert len(m["bodies"]) == len(segs)
+    out = _yade(folder, max(row["entry_iter"] for row in m["bodies"]) + 1, "out.json")
     assert len(out["built"]) == len(m["bodies"])
+    got = {}
     for built in out["built"]:
         row = m["bodies"][built["body"] - 1]
-        assert built["iter"] == row["entry_iter"] == round(
-            CROP_TIME_ORIGINS[row["stalk"]] / dt)
-        p = base.segments[row["segment"]]
-        o = np.asarray(CROP_ORIGINS[row["stalk"]])
-        assert built["mass"] == pytest.approx(p.mass, rel=1e-13)
-        Iw = p.inertia @ p.angular_velocity
-        L = p.mass * np.cross(p.com + o, p.velocity) + Iw
+        s = segs[(row["stalk"], row["segment"])]
+        assert built["iter"] == row["entry_iter"] == round((s.time - t0) / dt)
+        assert built["nodes"] == 2 * (s.last - s.first + 1) + 1
+        L = s.mass * np.cross(s.com, s.velocity) + s.angular_momentum
         assert np.abs(np.asarray(built["angMom_origin"]) - L).max() <= \
-            1e-9 * np.linalg.norm(Iw)
+            1e-9 * np.linalg.norm(s.angular_momentum)
+        masses = np.asarray(row["mass"])
+        com = masses @ np.asarray(built["pos"]) / masses.sum()
+        P = np.asarray(built["momentum"])
+        got[(row["stalk"], row["segment"])] = dict(
+            time=row["time"], mass=built["mass"], momentum=P, com=com,
+            angular_momentum=np.asarray(built["angMom_origin"]) - np.cross(com, P))
+    assert_crop_bodies(got, segs, m["gravity_m_s2"], "YADE chains at entry")
 
 
 def _freefree_scene(duration, elements=15, amplitude=1e-3):
