@@ -14,7 +14,8 @@ import pytest
 
 import stalkdem
 from exporters import ExportError, lammps
-from conftest import default_run, run_program
+from conftest import (assert_crop_bodies, crop_segments, default_run, real_crop,
+                      run_program)
 
 STEPS = 400
 # Tolerances [measured, default scene]: masses are sums of the written sphere masses,
@@ -260,10 +261,65 @@ def test_flexible_segment_springs_back_at_stalkdems_frequency(tmp_path):
 
 
 # ------------------------------------------------------------------ a crop
+def _crop_key(crop):
+    """(stalk, segment within its stalk) of a bodies.json row: LAMMPS numbers the
+    segments over the crop, stalk by stalk."""
+    first = np.cumsum([0] + [len(r.segments) for r in crop.results])
+    return lambda b: (b["stalk"], b["segment"] - int(first[b["stalk"]]))
+
+
+@pytest.mark.parametrize("flexible", [False, True], ids=["rigid", "flexible"])
+def test_real_crop_enters_stalk_by_stalk(crop_run, tmp_path, flexible):
+    """The real crop (50 stalks, 257 segments): the segments of each stalk end time
+    (crop time) are one entry group, read in when the run reaches it (on the step
+    nearest its time, with the state of that time); at each entry LAMMPS has exactly
+    the bodies of the groups so far, and the entering ones are the crop's segments:
+    count, mass, momentum and angular momentum to 1e-10 (each body and the totals)."""
+    cr = crop_run
+    segs = crop_segments(cr)
+    key = _crop_key(cr)
+    folder = lammps.write(cr, tmp_path, flexible=flexible)
+    man = _run(folder, nsteps=1, dumpEvery=10 ** 6, thermoEvery=10 ** 6)
+    bodies, dt = man["bodies"], man["dt_s"]
+    assert sorted(b["segment"] for b in bodies) == list(range(len(segs)))
+    assert sorted(b["mol"] for b in bodies) == list(range(1, len(segs) + 1))
+    assert man["crop_time_of_lammps_time0_s"] == min(s.time for s in segs.values())
+    assert_crop_bodies({key(b): dict(
+        time=b["time_s"], mass=b["mass_kg"], com=b["com_m"],
+        momentum=b["mass_kg"] * np.asarray(b["velocity_m_s"]),
+        angular_momentum=b["angular_momentum_kg_m2_s"]) for b in bodies},
+        segs, G, "bodies.json")
+    assert man["groups"] > 10
+    got = {}
+    for g in range(man["groups"]):
+        own = [b for b in bodies if b["group"] == g]
+        assert own and max(b["time_s"] for b in own) - min(b["time_s"] for b in own) \
+            <= lammps.SAME_TIME
+        assert {b["time_s"] == segs[key(b)].time for b in own} == {True}
+        step = int(round(own[0]["lammps_time_s"] / dt))
+        frame = lammps.read_dump(folder / f"entry.{g}.stalkdem")[step]
+        inside = [b for b in bodies if b["group"] <= g]
+        assert len(frame["id"]) == sum(b["spheres"] for b in inside)
+        mine = np.isin(frame["mol"], [b["mol"] for b in own])
+        sub = {c: a[mine] for c, a in frame.items()}
+        _check_free_flight(dict(man, bodies=own), sub, 0.0)
+        for b in own:
+            M, com, P, L, _ = _body_state(sub, b["mol"])
+            got[key(b)] = dict(time=b["time_s"], mass=M, momentum=P, com=com,
+                               angular_momentum=L)
+    assert_crop_bodies(got, segs, G, "LAMMPS at entry")
+
+
+# Kept beside the real crop: the stalks of this crop are copies of one short run whose
+# segments stay clear of the walls between the entries (0.2 ms apart), so the earlier
+# stalks' bodies can be checked in free flight across each later entry (read_data add
+# merge, fix rigid/small made again); the real crop's segments, thrown at up to 80 m/s
+# over its 11 ms of entries, hit the walls in between (measured: a stalk's momentum
+# then changes by some 15 m/s times its mass), so it cannot be checked so.
 def fake_crop(n=3):
     """A crop result as the crop writer hands it on: ``.results``, each a Result in its
     stalk's local frame with ``origin`` and ``time_origin`` (here copies of one short
-    default-like run, the stalks 0.05 m apart in x and 2 ms apart in time)."""
+    default-like run, the stalks 0.05 m apart in x and 0.2 ms apart in time)."""
     base = default_run(0.012)
     results = []
     for k in range(n):
@@ -356,7 +412,8 @@ def test_errors(tmp_path):
     blocker.write_text("")
     with pytest.raises(ExportError, match="plain_file"):
         lammps.write(default_run(), blocker)
-    crop = fake_crop(2)
+    crop = copy.copy(real_crop())
+    crop.results = [copy.copy(r) for r in crop.results[:2]]
     crop.results[1].origin = np.array([0.0, np.nan, 0.0])
     with pytest.raises(ExportError, match="stalk 1: origin"):
         lammps.write(crop, tmp_path)
