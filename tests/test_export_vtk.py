@@ -326,37 +326,40 @@ def test_open_in_paraview_renders_the_last_frame(tmp_path):
 
 
 # ------------------------------------------------------------------ a crop
-def test_crop_series(tmp_path):
-    from test_export_lammps import fake_crop
-    crop = fake_crop(3)
-    base = crop.results[0]
-    nseg = len(base.segments)
-    folder = vtk.write(crop, tmp_path)
+def test_crop_series(crop_run, tmp_path):
+    """The real crop as one series: its steps are every stalk's frame times (crop
+    time); at each, every stalk shows its latest frame (its first before it starts),
+    placed at its origin, its segments numbered over the crop, stalk by stalk."""
+    res = crop_run.results
+    S, E = len(res), res[0].model.elements
+    first = np.cumsum([0] + [len(r.segments) for r in res])
+    folder = vtk.write(crop_run, tmp_path)
     reader = pv.get_reader(str(folder / "stalk.pvd"))
     times = np.asarray(reader.time_values)
-    expect = np.unique(np.concatenate([base.frames.time + 2e-4 * k for k in range(3)]))
+    expect = np.unique(np.concatenate([r.frames.time + r.time_origin for r in res]))
+    expect = expect[np.concatenate([[True], np.diff(expect) > vtk.SAME_TIME])]
+    assert len(times) == len(expect) > S
     assert np.allclose(times, expect, rtol=0, atol=1e-15)
-    E = base.model.elements
     for t in (times[0], times[len(times) // 2], times[-1]):
         m = _block(reader, t)
-        assert m.n_cells == 3 * E
+        assert m.n_cells == S * E
         stalk = np.asarray(m.cell_data["stalk"])
         seg = np.asarray(m.cell_data["segment"])
-        assert np.array_equal(stalk, np.repeat(np.arange(3), E))
-        for k in range(3):
+        assert np.array_equal(stalk, np.repeat(np.arange(S), E))
+        for k, r in enumerate(res):
             # stalk k at its latest frame at crop time t, moved to its origin
-            i = max(0, int(np.searchsorted(base.frames.time, t - 2e-4 * k + 1e-12,
+            fr = r.frames
+            i = max(0, int(np.searchsorted(fr.time, t - r.time_origin + 1e-12,
                                            side="right")) - 1)
-            half = 0.5 * base.model.length[:, None] * base.frames.t[i]
-            lower = base.frames.c[i] - half + crop.results[k].origin
+            half = 0.5 * r.model.length[:, None] * fr.t[i]
+            lower = fr.c[i] - half + r.origin
             conn = _lines(m)[stalk == k]
-            e0 = 0
-            assert np.array_equal(np.asarray(m.points)[conn[e0, 0]], lower[e0])
-            free = seg[stalk == k] >= 0
-            assert np.all((seg[stalk == k][free] >= k * nseg)
-                          & (seg[stalk == k][free] < (k + 1) * nseg))
+            assert np.array_equal(np.asarray(m.points)[conn[0, 0]], lower[0])
+            mine = seg[stalk == k]
+            free = mine >= 0
+            assert np.all((mine[free] >= first[k]) & (mine[free] < first[k + 1]))
     last = _block(reader, times[-1])
     assert sorted(set(np.asarray(last.cell_data["segment"])) - {-1}) == \
-        list(range(3 * nseg))
+        list(range(first[-1]))
     text = (folder / vtk.SCRIPT).read_text()
-    assert f"SEGMENTS = {3 * nseg}" in text
+    assert f"SEGMENTS = {first[-1]}" in text
