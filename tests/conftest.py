@@ -1,11 +1,10 @@
 """Shared helpers for the tests: scenes for bending and contact checks, signal
-measurement, the runs and programs the hand-off tests share, a fake and a real crop.
+measurement, the runs and programs the hand-off tests share, and a real crop.
 
 Runs are cached per test session (functools.lru_cache or session fixtures), so every
 test module shares them."""
 from __future__ import annotations
 
-import copy
 import dataclasses
 import functools
 import math
@@ -167,42 +166,6 @@ def assert_results_equal(a, b):
         assert x == y, name
         for kind in (bool, float, str):   # np.float64 counts as float
             assert isinstance(x, kind) == isinstance(y, kind), name
-
-
-# ------------------------------------------------------------------ a fake crop
-#: stalks of the fake crop: world offsets (m) and crop-time offsets (s); 0.1 m apart in
-#: x so that no two stalks' segments overlap
-CROP_ORIGINS = ((0.0, 0.0, 0.0), (0.1, 0.0, 0.0), (0.2, 0.0, 0.0))
-CROP_TIME_ORIGINS = (0.0, 0.002, 0.004)
-
-
-@functools.lru_cache(maxsize=None)
-def multi_segment_run():
-    """A default-like scene with 30 elements run for 20 ms: five segments of 2 to 10
-    elements (bent bodies, not single rods)."""
-    scene = stalkdem.Scene()
-    scene.stalk.elements = 30
-    scene.simulation.duration = 0.02
-    return stalkdem.simulate(scene, progress=False)
-
-
-class FakeCrop:
-    """The crop result's interface: ``.results``."""
-
-    def __init__(self, results):
-        self.results = results
-
-
-def fake_crop(base=None, origins=CROP_ORIGINS, time_origins=CROP_TIME_ORIGINS):
-    """Copies of ``base`` (default: the multi-segment run) placed in a crop."""
-    base = base if base is not None else multi_segment_run()
-    results = []
-    for o, t in zip(origins, time_origins):
-        r = copy.copy(base)
-        r.origin = np.asarray(o, float)
-        r.time_origin = float(t)
-        results.append(r)
-    return FakeCrop(results)
 
 
 # ------------------------------------------------------------------ a real crop
