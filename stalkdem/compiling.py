@@ -7,11 +7,12 @@ kernel (:func:`stalkdem.integrator._advance`) calls everything a step does; the
 contact law's force function is about a third of its compile time. On a fresh cache a
 second process (a fork of this one) compiles the contact law's function while this one
 compiles the step kernel: by the time the step kernel's compile reaches the contact law,
-the fork has cached it and it is loaded, not compiled a second time. Then the force
-kernel (:func:`stalkdem.integrator.compute_forces`) is compiled; everything it calls is
-compiled by then. Nothing here changes a result: the fork only fills the cache, and the
-functions are called with the types the kernels call them with (a test checks that each
-function has the one compiled specialisation the run uses).
+the fork has cached it and it is loaded, not compiled a second time. The fork goes on
+to compile the force kernel (:func:`stalkdem.integrator.compute_forces`), which this
+process loads once its step kernel is done. Nothing here changes a result: the fork
+only fills the cache, and the functions are called with the types the kernels call them
+with (a test checks that each function has the one compiled specialisation the run
+uses).
 
 The fork is made on Linux, from a process's main thread (not inside a Dask worker's
 task), once per process for each joint model and contact law; otherwise the kernels
@@ -87,7 +88,8 @@ def _contact_law_cached(model: Model) -> bool:
 
 
 def _fork_contact_law(model: Model, s) -> int:
-    """Start a fork that compiles the contact law's function into the cache and exits;
+    """Start a fork that compiles the contact law's function and the force kernel into
+    the cache and exits;
     its pid, or 0 when no fork was made (the function is cached already, or forking is
     not safe here)."""
     if not _can_fork() or _contact_law_cached(model):
@@ -100,6 +102,9 @@ def _fork_contact_law(model: Model, s) -> int:
         code = 0
         try:
             _compile_contact_law(model, s)
+            # then the force kernel (the joint springs it calls are in the cache by
+            # now, from this process's parent): the parent will load it
+            compute_forces(model, s, model.contact[L.C_MAXPEN])
         except BaseException:         # the parent compiles it itself then
             code = 1
         finally:

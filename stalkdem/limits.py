@@ -200,6 +200,29 @@ def _refuse_contact_step(scene, model, dt, nsteps, near, work, n, factor):
         "simulation.duration"))
 
 
+def element_steps(model, nsteps: int, near: NearSteps) -> float:
+    """A run's cost in element-steps: its steps, with the contact step's worst case
+    (``near``, :func:`contact_steps`), times the elements (rigid joints weighted by
+    RIGID_COST_FACTOR)."""
+    factor = RIGID_COST_FACTOR if model.rigid_joints else 1.0
+    return (float(nsteps) + near.extra) * model.elements * factor
+
+
+def scene_cost(scene: Scene) -> float:
+    """The element-steps a scene's run would take at most (a crop: its stalks each over
+    the whole duration), from its model and step alone (no state built, no kernel
+    run): what :func:`check_feasible` compares with MAX_ELEMENT_STEPS, for ordering
+    runs by cost."""
+    from .model import build_model
+    from .timestep import choose_dt
+    sim = scene.simulation
+    model = build_model(scene)
+    dt = float(choose_dt(model, sim.dt, sim.step_safety))
+    nsteps = max(0, int(math.ceil(sim.duration / dt - 1e-9)))
+    return element_steps(model, nsteps, contact_steps(scene, model, dt, nsteps)) \
+        * max(1, scene.crop.stalks)
+
+
 def check_feasible(scene: Scene, model, dt: float, nsteps: int, records: int,
                    frames: int) -> None:
     """Refuse (SceneError naming the key that lowers the cost) a run of ``nsteps`` steps
@@ -223,7 +246,7 @@ def check_feasible(scene: Scene, model, dt: float, nsteps: int, records: int,
     n = model.elements
     factor = RIGID_COST_FACTOR if model.rigid_joints else 1.0
     near = contact_steps(scene, model, dt, nsteps)
-    work = (float(nsteps) + near.extra) * n * factor
+    work = element_steps(model, nsteps, near)
     if work > MAX_ELEMENT_STEPS and near.extra > float(nsteps) \
             and float(nsteps) * n * factor <= MAX_ELEMENT_STEPS:
         _refuse_contact_step(scene, model, dt, nsteps, near, work, n, factor)

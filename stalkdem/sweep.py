@@ -550,6 +550,23 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
         yield client
 
 
+def by_cost(pending):
+    """The pending (key, scene) cases, cheapest first by their estimated element-steps
+    (:func:`stalkdem.limits.scene_cost`; a case it cannot estimate counts as costliest:
+    it fails fast or is rare); ties keep the cases' order. A case's rank in this list is
+    its Dask priority."""
+    from .limits import scene_cost
+
+    def cost(item):
+        try:
+            return scene_cost(item[1])
+        except Exception:  # noqa: BLE001  (run_case_task reports the case's own error)
+            return math.inf
+    costs = [cost(item) for item in pending]
+    order = sorted(range(len(pending)), key=lambda i: (costs[i], -i))
+    return [pending[i] for i in order]
+
+
 def _run_serial(pending, done):
     for key, scene in pending:
         done(key, run_case_task(scene))
@@ -560,9 +577,11 @@ def _run_dask(client, pending, done):
 
     from distributed import as_completed
     token = uuid.uuid4().hex[:8]
+    # the costliest cases first (Dask runs higher priorities first): the workers then
+    # finish together, not one of them on a long last case while the others wait
     futures = {client.submit(run_case_task, scene, key=f"stalkdem-case-{key}-{token}",
-                             retries=TASK_RETRIES, pure=False): key
-               for key, scene in pending}
+                             retries=TASK_RETRIES, pure=False, priority=rank): key
+               for rank, (key, scene) in enumerate(by_cost(pending))}
     try:
         for fut in as_completed(futures):
             key = futures[fut]

@@ -413,3 +413,26 @@ def test_a_worker_with_another_stalkdem_is_refused(tmp_path, monkeypatch):
         f"{stalkdem.__version__}"
     assert not table["complete"].any() and "mean_power_W" not in table
     assert not list((tmp_path / "out" / "cases").iterdir())
+
+
+def test_cases_go_to_the_workers_costliest_first():
+    # 60 elements cost more than 15 (4x the element-steps: the contact step does not
+    # shrink with the elements, and its worst case is counted), a faster rotor
+    # more than a slower one (a shorter contact step); a case whose cost cannot be
+    # estimated counts as costliest
+    from stalkdem.limits import scene_cost
+    from stalkdem.sweep import by_cost
+    scenes = {}
+    for key, elements, rpm in (("a", 60, 3800.0), ("b", 15, 3800.0), ("c", 15, 5000.0),
+                               ("d", 15, 3800.0)):
+        s = Scene()
+        s.stalk.elements, s.rotor.rpm = elements, rpm
+        scenes[key] = s
+    costs = {k: scene_cost(s) for k, s in scenes.items()}
+    assert costs["a"] > 3 * costs["b"] and costs["c"] > costs["b"] == costs["d"]
+    broken = Scene()
+    object.__setattr__(broken.stalk, "elements", "many")   # past validation
+    order = [k for k, _ in by_cost(list(scenes.items()) + [("e", broken)])]
+    # cheapest first (the rank is the Dask priority: the last runs first); equal costs
+    # keep the cases' order in priority (b before d)
+    assert order == ["d", "b", "c", "a", "e"]
