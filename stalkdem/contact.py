@@ -32,7 +32,7 @@ import math
 from numba import njit
 
 from .defaults import CONTACT_NEAR_STEPS, CONTACT_ONSET_STEPS
-from .geometry import element_end, point_velocity
+from .geometry import element_end, point_velocity, stalk_box
 from .layout import (C_DAMPER, C_MAXPEN, C_RESOLVE, C_SPRING, C_VSLIDE, C_XTOL, C_YFRAC,
                      CT_DEPTH, CT_ELEMENT, CT_FDAMPER, CT_FSPRING, CT_FT, CT_FZ, CT_MX,
                      CT_MY, CT_MZ, CT_PDAMP, CT_PDRIVE, CT_PKNIFE, CT_PSLIDE, CT_PSTALK,
@@ -175,14 +175,7 @@ def contact_forces(rotor, contact, time, c, t, v, w, length, intact, G, table, o
     om = rotor[R_OMEGA]
     # bounding box of the stalk: a blade whose edge is outside it (widened by the
     # contact tolerances) cannot touch any element, and its element loop is skipped
-    ylo = zlo = xlo = math.inf
-    yhi = zhi = xhi = -math.inf
-    for e in range(c.shape[0]):
-        for side in (-1.0, 1.0):
-            px, py, pz = element_end(length, c, t, e, side)
-            xlo, xhi = min(xlo, px), max(xhi, px)
-            ylo, yhi = min(ylo, py), max(yhi, py)
-            zlo, zhi = min(zlo, pz), max(zhi, pz)
+    xlo, xhi, ylo, yhi, zlo, zhi = stalk_box(length, c, t)
     xtol, maxpen = contact[C_XTOL], contact[C_MAXPEN]
     for b in range(nb):
         row = table[b]

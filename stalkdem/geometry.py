@@ -43,6 +43,20 @@ def add_force_at(G, k, e, rx, ry, rz, fx, fy, fz):
 
 
 @njit(cache=True, error_model="numpy")
+def stalk_box(length, c, t):
+    """Bounding box of every element end: (xlo, xhi, ylo, yhi, zlo, zhi)."""
+    ylo = zlo = xlo = np.inf
+    yhi = zhi = xhi = -np.inf
+    for e in range(c.shape[0]):
+        for side in (-1.0, 1.0):
+            px, py, pz = element_end(length, c, t, e, side)
+            xlo, xhi = min(xlo, px), max(xhi, px)
+            ylo, yhi = min(ylo, py), max(yhi, py)
+            zlo, zhi = min(zlo, pz), max(zhi, pz)
+    return xlo, xhi, ylo, yhi, zlo, zhi
+
+
+@njit(cache=True, error_model="numpy")
 def element_ends(length, c, t):
     """Lower (P1) and upper (P2) end of every element: two (E, 3) arrays."""
     n = c.shape[0]

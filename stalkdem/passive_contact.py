@@ -63,7 +63,7 @@ from numba import njit
 
 from .contact import node_span, piece_of
 from .defaults import CONTACT_END_REACH
-from .geometry import add_force_at, element_end, point_velocity
+from .geometry import add_force_at, point_velocity, stalk_box
 from .proximity import edge_meets_box
 from .layout import (C_DAMPER, C_MAXPEN, C_SPRING, C_VSLIDE, C_XTOL, C_YFRAC, CT_DEPTH,
                      CT_ELEMENT, CT_FDAMPER, CT_FSPRING, CT_FT, CT_FZ, CT_MX, CT_MY,
@@ -357,14 +357,7 @@ def passive_contact_forces(rotor, contact, time, c, t, v, w, length, intact, G, 
     cap = min(contact[C_MAXPEN], onset)
     om = rotor[R_OMEGA]
     # bounding box of the stalk, for the new contacts only
-    ylo = zlo = xlo = math.inf
-    yhi = zhi = xhi = -math.inf
-    for e in range(n):
-        for side in (-1.0, 1.0):
-            px, py, pz = element_end(length, c, t, e, side)
-            xlo, xhi = min(xlo, px), max(xhi, px)
-            ylo, yhi = min(ylo, py), max(yhi, py)
-            zlo, zhi = min(zlo, pz), max(zhi, pz)
+    xlo, xhi, ylo, yhi, zlo, zhi = stalk_box(length, c, t)
     for b in range(nb):
         row = table[b]
         prev_e, sigma, vsig = int(row[CT_ELEMENT]), row[CT_SIDE], row[CT_SIDE_EDGE]

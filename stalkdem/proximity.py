@@ -13,7 +13,7 @@ import math
 from numba import njit
 
 from .contact import node_span, piece_of
-from .geometry import element_end, point_velocity
+from .geometry import element_end, point_velocity, stalk_box
 from .layout import C_XTOL, CT_ELEMENT, R_BLADES
 from .rotor import blade_edge
 
@@ -99,14 +99,7 @@ def blades_near(rotor, contact, time, c, t, length, intact, table, distance):
         if table[b, CT_ELEMENT] >= 0.0:
             return True
     n = c.shape[0]
-    ylo = zlo = xlo = math.inf
-    yhi = zhi = xhi = -math.inf
-    for e in range(n):
-        for side in (-1.0, 1.0):
-            px, py, pz = element_end(length, c, t, e, side)
-            xlo, xhi = min(xlo, px), max(xhi, px)
-            ylo, yhi = min(ylo, py), max(yhi, py)
-            zlo, zhi = min(zlo, pz), max(zhi, pz)
+    xlo, xhi, ylo, yhi, zlo, zhi = stalk_box(length, c, t)
     reach = distance + contact[C_XTOL]
     for b in range(nb):
         hx, hy, hz, tx, ty, tz = blade_edge(rotor, b, time)
