@@ -12,6 +12,7 @@ import os
 import shutil
 import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -104,6 +105,27 @@ def default_run(duration: float | None = None):
     if duration is not None:
         scene.simulation.duration = duration
     return stalkdem.simulate(scene, progress=False)
+
+
+def housing_plate_ahead(run, folder):
+    """A housing plate across the path of the at-end hand-off's first body (least z),
+    1 ms of its approach plus its reach ahead of it, written as ``folder/plate.stl``.
+    The housing advances with the machine, so the approach is the body's vz less the
+    advance. Returns (stl path, first body, approach speed m/s, advance speed m/s)."""
+    from exporters import handoff, meshes
+    hand = handoff.at_end(run)
+    advance = meshes.rotor_at(run, hand.time).advance[2]
+    first_body = min(hand.bodies, key=lambda b: b.com[2])
+    approach = first_body.velocity[2] - advance
+    assert approach > 1.0
+    z = first_body.com[2] + 1e-3 * approach + \
+        np.abs(first_body.centres[:, 2] - first_body.com[2]).max() + \
+        first_body.radii.max()
+    plate = np.array([[[-0.5, -0.1, z], [0.5, -0.1, z], [0.5, 1.0, z]],
+                      [[-0.5, -0.1, z], [0.5, 1.0, z], [-0.5, 1.0, z]]])
+    stl = Path(folder) / "plate.stl"
+    meshes.write_stl(stl, plate)
+    return stl, first_body, approach, advance
 
 
 def extras_scene() -> stalkdem.Scene:

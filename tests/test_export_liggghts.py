@@ -15,7 +15,7 @@ import stalkdem
 from stalkdem import layout as L
 from stalkdem.rotor import blade_edge
 from exporters import ExportError, handoff, liggghts, meshes
-from conftest import default_run, require_program, run_program
+from conftest import default_run, housing_plate_ahead, require_program, run_program
 from conftest import (CROP_PLANE_Z, assert_crop_bodies, crop_segments,
                       crop_stream_segments, no_segment_crop, no_segment_run)
 
@@ -592,18 +592,7 @@ def test_liggghts_housing_is_a_wall(tmp_path):
     20 m/s, which also bounced back in the ground's frame: at 5.1 m/s with restitution
     0.5 this one, measured, leaves the plate at +1.5 m/s, still forward)."""
     r = default_run()
-    hand = handoff.at_end(r)
-    advance = meshes.rotor_at(r, hand.time).advance[2]
-    first_body = min(hand.bodies, key=lambda b: b.com[2])
-    approach = first_body.velocity[2] - advance
-    assert approach > 1.0
-    z = first_body.com[2] + 1e-3 * approach + \
-        np.abs(first_body.centres[:, 2] - first_body.com[2]).max() + \
-        first_body.radii.max()
-    plate = np.array([[[-0.5, -0.1, z], [0.5, -0.1, z], [0.5, 1.0, z]],
-                      [[-0.5, -0.1, z], [0.5, 1.0, z], [-0.5, 1.0, z]]])
-    stl = tmp_path / "plate.stl"
-    meshes.write_stl(stl, plate)
+    stl, first_body, approach, advance = housing_plate_ahead(r, tmp_path)
     vz = {}
     for name, housing in (("with", stl), ("without", None)):
         folder = liggghts.write(r, tmp_path / name, rotor=False, housing=housing)

@@ -15,7 +15,7 @@ import stalkdem
 from stalkdem import layout as L
 from stalkdem.rotor import blade_edge
 from exporters import ExportError, handoff, meshes, yade
-from conftest import default_run, require_program, run_program
+from conftest import default_run, housing_plate_ahead, require_program, run_program
 from conftest import (CROP_PLANE_Z, assert_crop_bodies, crop_segments,
                       crop_stream_segments, no_segment_crop, no_segment_run)
 
@@ -334,17 +334,7 @@ def test_yade_rotor_goes_on_throwing_and_housing_is_a_wall(tmp_path):
     assert np.linalg.norm(got[True] - got[False]) > 0.5 * np.linalg.norm(got[False])
     # a housing plate across the first body's path turns it back
     d = default_run()
-    hand = handoff.at_end(d)
-    advance = meshes.rotor_at(d, hand.time).advance[2]
-    first_body = min(hand.bodies, key=lambda b: b.com[2])
-    approach = first_body.velocity[2] - advance
-    assert approach > 1.0
-    z = first_body.com[2] + 1e-3 * approach + \
-        np.abs(first_body.centres[:, 2] - first_body.com[2]).max() + first_body.radii.max()
-    plate = np.array([[[-0.5, -0.1, z], [0.5, -0.1, z], [0.5, 1.0, z]],
-                      [[-0.5, -0.1, z], [0.5, 1.0, z], [-0.5, 1.0, z]]])
-    stl = tmp_path / "plate.stl"
-    meshes.write_stl(stl, plate)
+    stl, first_body, approach, advance = housing_plate_ahead(d, tmp_path)
     vz = {}
     for name, housing in (("with", stl), ("without", None)):
         folder = yade.write(d, tmp_path / f"housing-{name}", rotor=False, housing=housing)
